@@ -1,0 +1,1 @@
+"""asr-swarm command line."""

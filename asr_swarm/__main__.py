@@ -1,0 +1,5 @@
+import sys
+
+from asr_swarm.cli import main
+
+sys.exit(main())

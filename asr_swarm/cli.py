@@ -1,0 +1,52 @@
+"""``asr-swarm``: one console command, one subcommand per process or tool.
+
+Each subcommand lives in its own module with ``configure(parser)`` and ``run(args)``;
+the module is imported only when its subcommand runs, so ``asr-swarm validate`` does
+not pay for Zenoh or matplotlib, and no package imports another it may not (DESIGN.md §2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+# name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "validate": ("asr_swarm.validate", "check a scenario file and print its summary"),
+}
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="asr-swarm",
+        description="Cooperative target search by a swarm of amphibious spherical robots.",
+    )
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, (_, help_text) in COMMANDS.items():
+        # add_help=False: the command's own parser, built on demand, owns --help
+        sub.add_parser(name, help=help_text, add_help=False)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] not in COMMANDS:
+        _parser().parse_args(argv)  # prints usage, or the error for an unknown command
+        return 2
+    name, rest = argv[0], argv[1:]
+    module_name, help_text = COMMANDS[name]
+    module = importlib.import_module(module_name)
+    parser = argparse.ArgumentParser(prog=f"asr-swarm {name}", description=help_text)
+    module.configure(parser)
+    args = parser.parse_args(rest)
+    try:
+        return int(module.run(args))
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,55 @@
+"""The scenario file (DESIGN.md §6): schema, strict loader, and Eq. 1."""
+
+from protocol.scenario.errors import ScenarioError
+from protocol.scenario.loader import load_scenario, parse_scenario
+from protocol.scenario.schema import (
+    FAULT_KINDS,
+    MODEM_PROFILES,
+    SENSOR_NAMES,
+    Acoustic,
+    AcousticLoss,
+    AcousticPartition,
+    CanLoss,
+    Fault,
+    KillAgent,
+    Limits,
+    Obstacle,
+    RestartAgent,
+    Robot,
+    RobotModel,
+    Scenario,
+    SensorDropout,
+    Sensors,
+    Signal,
+    Target,
+    World,
+)
+from protocol.scenario.signal_model import intensity, radius_for
+
+__all__ = [
+    "FAULT_KINDS",
+    "MODEM_PROFILES",
+    "SENSOR_NAMES",
+    "Acoustic",
+    "AcousticLoss",
+    "AcousticPartition",
+    "CanLoss",
+    "Fault",
+    "KillAgent",
+    "Limits",
+    "Obstacle",
+    "RestartAgent",
+    "Robot",
+    "RobotModel",
+    "Scenario",
+    "ScenarioError",
+    "SensorDropout",
+    "Sensors",
+    "Signal",
+    "Target",
+    "World",
+    "intensity",
+    "load_scenario",
+    "parse_scenario",
+    "radius_for",
+]

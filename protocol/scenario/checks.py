@@ -1,0 +1,225 @@
+"""Value checks that types alone cannot express: ranges, geometry, cross references.
+
+Each check raises ScenarioError naming the key (a path such as ``robots[2].position_m``,
+0-based like msgspec's) and the problem. The first problem found is reported.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+from protocol.scenario.errors import ScenarioError
+from protocol.scenario.schema import (
+    MODEM_PROFILES,
+    SENSOR_NAMES,
+    AcousticPartition,
+    Scenario,
+    SensorDropout,
+    Vec3,
+)
+
+ROBOT_ID_RANGE = (1, 254)  # MAVLink sysid 255 is the ground station; 0 is broadcast
+
+
+def _positive(key: str, value: float) -> None:
+    if not value > 0 or math.isinf(value):
+        raise ScenarioError(key, f"must be a positive finite number, got {value}")
+
+
+def _non_negative(key: str, value: float) -> None:
+    if not value >= 0 or math.isinf(value):
+        raise ScenarioError(key, f"must be zero or more and finite, got {value}")
+
+
+def _fraction(key: str, value: float) -> None:
+    if not 0.0 <= value <= 1.0:
+        raise ScenarioError(key, f"must be between 0 and 1, got {value}")
+
+
+def _finite(key: str, values: Iterable[float]) -> None:
+    for v in values:
+        if not math.isfinite(v):
+            raise ScenarioError(key, f"must be finite, got {v}")
+
+
+def _inside(key: str, p: Vec3, size: Vec3) -> None:
+    _finite(key, p)
+    for axis, v, s in zip("xyz", p, size, strict=True):
+        if not 0.0 <= v <= s:
+            raise ScenarioError(key, f"{axis} = {v} is outside the world (0 to {s})")
+
+
+def check(sc: Scenario) -> None:
+    """Raise ScenarioError for the first impossible value in ``sc``."""
+    _check_world(sc)
+    _check_signal(sc)
+    _positive("limits.max_time_s", sc.limits.max_time_s)
+    _check_models(sc)
+    _check_placements(sc)
+    _check_faults(sc)
+
+
+def _check_world(sc: Scenario) -> None:
+    for i, s in enumerate(sc.world.size_m):
+        _positive(f"world.size_m[{i}]", s)
+    _finite("world.current_m_s", sc.world.current_m_s)
+    _positive("world.water_density_kg_m3", sc.world.water_density_kg_m3)
+    if not -2.0 <= sc.world.temperature_c <= 40.0:
+        raise ScenarioError("world.temperature_c", "must be between -2 and 40 degC")
+    if not 0.0 <= sc.world.salinity_ppt <= 45.0:
+        raise ScenarioError("world.salinity_ppt", "must be between 0 and 45 ppt")
+
+
+def _check_signal(sc: Scenario) -> None:
+    s = sc.signal
+    _non_negative("signal.i_min", s.i_min)
+    _positive("signal.i_max", s.i_max)
+    if s.i_max <= s.i_min:
+        raise ScenarioError("signal.i_max", f"must be greater than signal.i_min ({s.i_min})")
+    _positive("signal.dis_min_m", s.dis_min_m)
+    if s.dis_max_m <= s.dis_min_m:
+        raise ScenarioError(
+            "signal.dis_max_m", f"must be greater than signal.dis_min_m ({s.dis_min_m})"
+        )
+    if math.isinf(s.dis_max_m):
+        raise ScenarioError("signal.dis_max_m", "must be finite")
+    if not s.i_min < s.notice < s.i_max:
+        raise ScenarioError(
+            "signal.notice",
+            f"must lie between signal.i_min ({s.i_min}) and signal.i_max ({s.i_max}), "
+            f"got {s.notice}",
+        )
+    if s.lock <= s.notice:
+        raise ScenarioError("signal.lock", f"must be greater than signal.notice ({s.notice})")
+    if s.lock > s.i_max:
+        raise ScenarioError("signal.lock", f"can never be reached: above signal.i_max ({s.i_max})")
+
+
+def _check_models(sc: Scenario) -> None:
+    m = sc.robot_model
+    for name in (
+        "radius_m",
+        "mass_kg",
+        "inertia_kg_m2",
+        "drag_coefficient",
+        "thrust_max_n",
+        "motor_time_constant_s",
+        "nozzle_rate_deg_s",
+        "max_speed_m_s",
+    ):
+        _positive(f"robot_model.{name}", getattr(m, name))
+    _non_negative("robot_model.added_mass_coefficient", m.added_mass_coefficient)
+    _finite("robot_model.net_buoyancy_n", (m.net_buoyancy_n,))
+    if not 0 <= m.nozzle_yaw_limit_deg <= 180:
+        raise ScenarioError("robot_model.nozzle_yaw_limit_deg", "must be between 0 and 180")
+    if not 0 <= m.nozzle_pitch_limit_deg <= 90:
+        raise ScenarioError("robot_model.nozzle_pitch_limit_deg", "must be between 0 and 90")
+    for sensor in SENSOR_NAMES:
+        table = getattr(sc.sensors, sensor)
+        for field in table.__struct_fields__:
+            key = f"sensors.{sensor}.{field}"
+            value = getattr(table, field)
+            if field == "rate_hz" or field == "max_range_m":
+                _positive(key, value)
+            elif "bias" in field:
+                _finite(key, (value,))
+            else:
+                _non_negative(key, value)
+    if sc.acoustic is not None:
+        a = sc.acoustic
+        if a.profile not in MODEM_PROFILES:
+            raise ScenarioError(
+                "acoustic.profile",
+                f"unknown modem profile '{a.profile}'; one of {', '.join(MODEM_PROFILES)}",
+            )
+        if a.loss is not None:
+            _fraction("acoustic.loss", a.loss)
+        for name in ("bitrate_bps", "range_m", "sound_speed_m_s"):
+            if getattr(a, name) is not None:
+                _positive(f"acoustic.{name}", getattr(a, name))
+        if a.preamble_s is not None:
+            _non_negative("acoustic.preamble_s", a.preamble_s)
+        if a.frame_bytes is not None and not 16 <= a.frame_bytes <= 4096:
+            raise ScenarioError("acoustic.frame_bytes", "must be between 16 and 4096")
+
+
+def _check_placements(sc: Scenario) -> None:
+    size = sc.world.size_m
+    r = sc.robot_model.radius_m
+    if not sc.robots:
+        raise ScenarioError("robots", "at least one robot is required")
+    if not sc.targets:
+        raise ScenarioError("targets", "at least one target is required")
+    seen: dict[int, int] = {}
+    for i, rb in enumerate(sc.robots):
+        lo, hi = ROBOT_ID_RANGE
+        if not lo <= rb.id <= hi:
+            raise ScenarioError(f"robots[{i}].id", f"must be between {lo} and {hi}, got {rb.id}")
+        if rb.id in seen:
+            raise ScenarioError(
+                f"robots[{i}].id", f"duplicate robot id {rb.id} (also robots[{seen[rb.id]}])"
+            )
+        seen[rb.id] = i
+        _inside(f"robots[{i}].position_m", rb.position_m, size)
+        _finite(f"robots[{i}].yaw_deg", (rb.yaw_deg,))
+        for j in range(i):
+            d = math.dist(rb.position_m, sc.robots[j].position_m)
+            if d < 2 * r:
+                raise ScenarioError(
+                    f"robots[{i}].position_m",
+                    f"overlaps robots[{j}] ({d:.3f} m apart, robots are {2 * r} m across)",
+                )
+    for i, t in enumerate(sc.targets):
+        _inside(f"targets[{i}].position_m", t.position_m, size)
+    for i, ob in enumerate(sc.obstacles):
+        _positive(f"obstacles[{i}].radius_m", ob.radius_m)
+        _inside(f"obstacles[{i}].center_m", ob.center_m, size)
+        for j, rb in enumerate(sc.robots):
+            if math.dist(ob.center_m, rb.position_m) < ob.radius_m + r:
+                raise ScenarioError(
+                    f"obstacles[{i}]", f"contains robots[{j}] (id {rb.id}) at {rb.position_m}"
+                )
+        for j, t in enumerate(sc.targets):
+            if math.dist(ob.center_m, t.position_m) < ob.radius_m:
+                raise ScenarioError(f"obstacles[{i}]", f"contains targets[{j}] at {t.position_m}")
+
+
+def _check_faults(sc: Scenario) -> None:
+    ids = {rb.id for rb in sc.robots}
+    for i, f in enumerate(sc.faults):
+        key = f"faults[{i}]"
+        _non_negative(f"{key}.at_s", f.at_s)
+        if f.at_s >= sc.limits.max_time_s:
+            raise ScenarioError(
+                f"{key}.at_s",
+                f"{f.at_s} s is not before limits.max_time_s ({sc.limits.max_time_s})",
+            )
+        if hasattr(f, "duration_s"):
+            _positive(f"{key}.duration_s", f.duration_s)
+        if hasattr(f, "rate"):
+            _fraction(f"{key}.rate", f.rate)
+        robot = getattr(f, "robot", None)
+        if robot is not None and robot not in ids:
+            raise ScenarioError(f"{key}.robot", f"no robot has id {robot}")
+        if isinstance(f, SensorDropout) and f.sensor not in SENSOR_NAMES:
+            raise ScenarioError(
+                f"{key}.sensor", f"unknown sensor '{f.sensor}'; one of {', '.join(SENSOR_NAMES)}"
+            )
+        if isinstance(f, AcousticPartition):
+            _check_groups(f"{key}.groups", f.groups, ids)
+
+
+def _check_groups(key: str, groups: list[list[int]], ids: set[int]) -> None:
+    if len(groups) < 2:
+        raise ScenarioError(key, "a partition needs at least two groups")
+    placed: set[int] = set()
+    for g, members in enumerate(groups):
+        if not members:
+            raise ScenarioError(f"{key}[{g}]", "a group needs at least one robot")
+        for rid in members:
+            if rid not in ids:
+                raise ScenarioError(f"{key}[{g}]", f"no robot has id {rid}")
+            if rid in placed:
+                raise ScenarioError(f"{key}[{g}]", f"robot {rid} is in more than one group")
+            placed.add(rid)

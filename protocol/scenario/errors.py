@@ -1,0 +1,22 @@
+"""The one error the scenario loader raises."""
+
+from __future__ import annotations
+
+
+class ScenarioError(ValueError):
+    """A scenario problem: ``key`` is the dotted path of the offending key ('' for the file)."""
+
+    def __init__(self, key: str, problem: str, source: str = "") -> None:
+        self.key = key
+        self.problem = problem
+        self.source = source
+        super().__init__(self.line())
+
+    def line(self) -> str:
+        """The one-line message: ``FILE: KEY: PROBLEM``."""
+        parts = [p for p in (self.source, self.key, self.problem) if p]
+        return ": ".join(parts)
+
+    def located(self, source: str) -> ScenarioError:
+        """The same error, attributed to a file."""
+        return ScenarioError(self.key, self.problem, source)

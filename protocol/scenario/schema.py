@@ -1,0 +1,195 @@
+"""The scenario file's schema (DESIGN.md §6): typed, strict, with stated defaults.
+
+Every table is a frozen msgspec Struct that forbids unknown keys, so a typo is an
+error rather than a silently ignored setting. Types and required keys are checked by
+msgspec while converting the parsed TOML; the value checks that need more than one
+key live in ``checks.py``.
+
+Frame: x and y horizontal, z is depth (positive down, 0 at the surface), origin at a
+surface corner of the world box; distances in metres, times in seconds.
+"""
+
+from __future__ import annotations
+
+import msgspec
+
+Vec3 = tuple[float, float, float]
+
+MODEM_PROFILES = ("ideal", "micron", "micromodem-rate0", "micromodem-psk6", "nanomodem", "s2c")
+SENSOR_NAMES = ("imu", "depth", "intensity", "sonar", "fix")
+
+
+class _Table(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    pass
+
+
+class World(_Table):
+    size_m: Vec3
+    current_m_s: Vec3 = (0.0, 0.0, 0.0)  # uniform water current
+    water_density_kg_m3: float = 1025.0
+    temperature_c: float = 15.0  # for the sound speed (Mackenzie 1981)
+    salinity_ppt: float = 35.0
+
+
+class Signal(_Table):
+    """Eq. 1 of the paper: S = I_max inside DIS_min, I_max / d up to DIS_max, I_min beyond."""
+
+    i_max: float
+    i_min: float
+    dis_min_m: float
+    dis_max_m: float
+    notice: float  # I1: above this a robot perceives a target
+    lock: float  # I2: at or above this a robot locks it
+
+
+class Limits(_Table):
+    max_time_s: float
+
+
+class Robot(_Table):
+    id: int
+    position_m: Vec3
+    yaw_deg: float = 0.0
+
+
+class Target(_Table):
+    position_m: Vec3
+
+
+class Obstacle(_Table):
+    center_m: Vec3
+    radius_m: float
+
+
+class RobotModel(_Table):
+    """The ASR: a 250 mm sphere with four vectored water-jets. Defaults are the lab robot's."""
+
+    radius_m: float = 0.125
+    mass_kg: float = 8.0
+    net_buoyancy_n: float = 0.0  # buoyancy minus weight; positive floats up
+    inertia_kg_m2: float = 0.05  # about each axis (near 2/5 m r^2)
+    drag_coefficient: float = 0.47  # sphere, subcritical Reynolds number
+    added_mass_coefficient: float = 0.5  # potential flow around a sphere
+    thrust_max_n: float = 1.0  # per water-jet
+    motor_time_constant_s: float = 0.1
+    nozzle_yaw_limit_deg: float = 180.0
+    nozzle_pitch_limit_deg: float = 90.0
+    nozzle_rate_deg_s: float = 180.0
+    max_speed_m_s: float = 0.5  # the speed the controller and the study never exceed
+
+
+class Imu(_Table):
+    rate_hz: float = 100.0
+    accel_noise_m_s2: float = 0.02
+    accel_bias_m_s2: float = 0.0
+    gyro_noise_rad_s: float = 0.002
+    gyro_bias_rad_s: float = 0.0
+    attitude_noise_deg: float = 0.5
+
+
+class Depth(_Table):
+    rate_hz: float = 10.0
+    noise_m: float = 0.02
+    bias_m: float = 0.0
+
+
+class Intensity(_Table):
+    rate_hz: float = 5.0
+    noise: float = 0.05  # standard deviation, in signal units
+    bias: float = 0.0
+
+
+class Sonar(_Table):
+    rate_hz: float = 5.0
+    noise_m: float = 0.05
+    bias_m: float = 0.0
+    max_range_m: float = 10.0
+
+
+class Fix(_Table):
+    """USBL-like acoustic position fix: noisy, slow, and late by the acoustic travel time."""
+
+    rate_hz: float = 0.2
+    noise_m: float = 0.5
+    bias_m: float = 0.0
+
+
+class Sensors(_Table):
+    imu: Imu = Imu()
+    depth: Depth = Depth()
+    intensity: Intensity = Intensity()
+    sonar: Sonar = Sonar()
+    fix: Fix = Fix()
+
+
+class Acoustic(_Table):
+    """A named modem profile; any key set here overrides the profile's figure."""
+
+    profile: str
+    loss: float | None = None  # extra uniform frame loss, 0..1
+    bitrate_bps: float | None = None
+    frame_bytes: int | None = None
+    range_m: float | None = None
+    preamble_s: float | None = None
+    sound_speed_m_s: float | None = None  # else computed from the water (Mackenzie 1981)
+
+
+class _Fault(_Table, tag_field="kind"):
+    at_s: float
+
+
+class KillAgent(_Fault, tag="kill_agent"):
+    robot: int
+
+
+class RestartAgent(_Fault, tag="restart_agent"):
+    robot: int
+
+
+class AcousticLoss(_Fault, tag="acoustic_loss"):
+    duration_s: float
+    rate: float
+    robot: int | None = None  # None: every link
+
+
+class AcousticPartition(_Fault, tag="acoustic_partition"):
+    duration_s: float
+    groups: list[list[int]]
+
+
+class CanLoss(_Fault, tag="can_loss"):
+    duration_s: float
+    rate: float
+    robot: int
+
+
+class SensorDropout(_Fault, tag="sensor_dropout"):
+    duration_s: float
+    robot: int
+    sensor: str
+
+
+Fault = KillAgent | RestartAgent | AcousticLoss | AcousticPartition | CanLoss | SensorDropout
+FAULT_KINDS = tuple(t.__struct_config__.tag for t in Fault.__args__)
+
+
+class Scenario(_Table):
+    name: str
+    seed: int
+    world: World
+    signal: Signal
+    limits: Limits
+    robots: list[Robot]
+    targets: list[Target]
+    obstacles: list[Obstacle] = []
+    robot_model: RobotModel = RobotModel()
+    sensors: Sensors = Sensors()
+    acoustic: Acoustic | None = None
+    faults: list[Fault] = []
+
+    def robot(self, robot_id: int) -> Robot:
+        """The robot with this id (KeyError if none)."""
+        for r in self.robots:
+            if r.id == robot_id:
+                return r
+        raise KeyError(robot_id)

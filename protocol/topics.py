@@ -1,0 +1,149 @@
+"""The Zenoh key space: every key expression, its message type and its meaning.
+
+In the manner of PX4's uORB topics, each topic is a named, documented contract. Keys
+live under one prefix; per-robot keys carry the robot id. ``Topic.encode`` and
+``Topic.decode`` are the only way messages go on and off the mesh, and ``decode``
+raises MessageError (never anything else) for bytes that are not a valid message.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Generic, TypeVar
+
+import msgspec
+
+from protocol import messages as m
+
+PREFIX = "asr"
+
+M = TypeVar("M", bound=msgspec.Struct)
+
+
+class MessageError(ValueError):
+    """Bytes off the mesh that do not decode as the topic's message type."""
+
+    def __init__(self, topic: str, problem: str) -> None:
+        self.topic = topic
+        self.problem = problem
+        super().__init__(f"{topic}: {problem}")
+
+
+@dataclass(frozen=True)
+class Topic(Generic[M]):
+    name: str
+    template: str  # key expression below PREFIX; ``{id}`` is a robot id
+    type: type[M]
+    publisher: str
+    subscribers: str
+    doc: str
+    _decoder: msgspec.msgpack.Decoder = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_decoder", msgspec.msgpack.Decoder(self.type))
+
+    @property
+    def per_robot(self) -> bool:
+        return "{id}" in self.template
+
+    def key(self, robot_id: int | None = None) -> str:
+        """The concrete key expression (for a robot, on per-robot topics)."""
+        if self.per_robot:
+            if robot_id is None:
+                raise ValueError(f"topic {self.name} needs a robot id")
+            return f"{PREFIX}/{self.template.format(id=int(robot_id))}"
+        return f"{PREFIX}/{self.template}"
+
+    def wildcard(self) -> str:
+        """The key expression matching this topic for every robot."""
+        return f"{PREFIX}/{self.template.replace('{id}', '*')}"
+
+    def encode(self, msg: M) -> bytes:
+        if not isinstance(msg, self.type):
+            raise TypeError(f"topic {self.name} carries {self.type.__name__}, not {type(msg)}")
+        return _ENCODER.encode(msg)
+
+    def decode(self, data: bytes | bytearray | memoryview) -> M:
+        try:
+            return self._decoder.decode(data)
+        except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+            raise MessageError(self.name, str(exc)) from None
+
+
+_ENCODER = msgspec.msgpack.Encoder()
+
+
+def robot_id_from_key(key: str) -> int:
+    """The robot id in a concrete per-robot key such as ``asr/sim/3/truth``."""
+    for part in key.split("/"):
+        if part.isdigit():
+            return int(part)
+    raise ValueError(f"no robot id in key {key!r}")
+
+
+IMU = Topic("imu", "sim/{id}/sensors/imu", m.Imu, "sim", "agent", "IMU at its rate")
+DEPTH = Topic("depth", "sim/{id}/sensors/depth", m.Depth, "sim", "agent", "pressure depth")
+INTENSITY = Topic(
+    "intensity", "sim/{id}/sensors/intensity", m.Intensity, "sim", "agent", "Eq. 1 measured"
+)
+SONAR = Topic("sonar", "sim/{id}/sensors/sonar", m.Sonar, "sim", "agent", "six sonar ranges")
+FIX = Topic("fix", "sim/{id}/sensors/fix", m.Fix, "sim", "agent", "USBL fix, late by travel time")
+TRUTH = Topic(
+    "truth",
+    "sim/{id}/truth",
+    m.Truth,
+    "sim",
+    "acoustic, recorder, evaluation (never an agent)",
+    "the robot's true state",
+)
+CLOCK = Topic("clock", "clock", m.Clock, "sim", "every process", "sim time, one per tick")
+CLOCK_ACK = Topic(
+    "clock_ack", "clock/ack/{id}", m.ClockAck, "agent", "sim", "lockstep: tick finished"
+)
+ACOUSTIC_TX = Topic(
+    "acoustic_tx", "acoustic/tx/{id}", m.AcousticTx, "agent", "acoustic", "frame to send"
+)
+ACOUSTIC_RX = Topic(
+    "acoustic_rx", "acoustic/rx/{id}", m.AcousticRx, "acoustic", "agent", "frame received"
+)
+ACOUSTIC_STATS = Topic(
+    "acoustic_stats",
+    "acoustic/stats",
+    m.AcousticStats,
+    "acoustic",
+    "launcher, gcs, report",
+    "outcome counts per link",
+)
+CAN = Topic(
+    "can", "can/{id}", m.CanFrame, "any asr_zenoh Bus", "every Bus on the channel", "CAN bus"
+)
+AGENT_STATUS = Topic(
+    "agent_status",
+    "agent/{id}/status",
+    m.AgentStatus,
+    "agent",
+    "launcher, report",
+    "loop figures and counters, 1 Hz",
+)
+FAULTS = Topic(
+    "faults", "faults", m.FaultCommand, "launcher, user", "sim, acoustic", "inject a fault now"
+)
+
+TOPICS: tuple[Topic, ...] = (
+    IMU,
+    DEPTH,
+    INTENSITY,
+    SONAR,
+    FIX,
+    TRUTH,
+    CLOCK,
+    CLOCK_ACK,
+    ACOUSTIC_TX,
+    ACOUSTIC_RX,
+    ACOUSTIC_STATS,
+    CAN,
+    AGENT_STATUS,
+    FAULTS,
+)
+# What an agent may subscribe to: its sensors, the clock, its modem. Never truth.
+AGENT_READABLE = frozenset({IMU, DEPTH, INTENSITY, SONAR, FIX, CLOCK, ACOUSTIC_RX, CAN})

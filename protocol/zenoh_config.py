@@ -1,0 +1,70 @@
+"""Zenoh session configuration shared by every process (DESIGN.md §5 and §8).
+
+Peer mode over TCP on loopback; multicast scouting is always off, so nothing is ever
+sent to a multicast group on a real interface. Peers find each other through one
+well-known endpoint (the sim bridge listens on it by default) and Zenoh's gossip over
+the links that exist. A second host joins by connecting to an endpoint it can reach.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from typing import Any
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+class ZenohConfigError(ValueError):
+    """A Zenoh config file or endpoint that cannot be used."""
+
+
+def config_dict(
+    connect: Sequence[str] = (DEFAULT_ENDPOINT,),
+    listen: Sequence[str] = (),
+    mode: str = "peer",
+) -> dict[str, Any]:
+    """The project's Zenoh config as a plain dict (also the shape of a json5 file)."""
+    for ep in (*connect, *listen):
+        if "/" not in ep:
+            raise ZenohConfigError(f"zenoh endpoint {ep!r} is not of the form proto/address")
+    return {
+        "mode": mode,
+        "connect": {"endpoints": list(connect)},
+        "listen": {"endpoints": list(listen)},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
+    }
+
+
+def make_config(
+    config_file: str | os.PathLike[str] | None = None,
+    connect: Sequence[str] | None = None,
+    listen: Sequence[str] | None = None,
+) -> Any:
+    """A ``zenoh.Config``: from a json5 file or from endpoints; multicast scouting off.
+
+    Endpoints given here override the file's. Without either, the process connects to
+    DEFAULT_ENDPOINT and listens on none.
+    """
+    import zenoh  # imported here so that protocol/ stays importable without a session
+
+    if config_file is not None:
+        try:
+            cfg = zenoh.Config.from_file(os.fspath(config_file))
+        except Exception as exc:  # zenoh raises its own ZError for parse problems
+            raise ZenohConfigError(f"{config_file}: not a usable Zenoh config ({exc})") from None
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+        if connect is not None:
+            cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        if listen is not None:
+            cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        return cfg
+    d = config_dict(
+        connect=(DEFAULT_ENDPOINT,) if connect is None else connect,
+        listen=() if listen is None else listen,
+    )
+    try:
+        return zenoh.Config.from_json5(json.dumps(d))
+    except Exception as exc:
+        raise ZenohConfigError(f"zenoh endpoints rejected: {exc}") from None
