@@ -1,0 +1,43 @@
+"""DCCL-style bit-packed, authenticated frames for the acoustic modem link.
+
+``encode(msg, key)`` makes a frame of a fixed size per message type (at most
+``MAX_FRAME_BYTES``); ``decode(data, key)`` returns the message or raises ``FrameError``.
+"""
+
+from protocol.acoustic.codec import MAX_FRAME_BYTES, SIZES, VERSION, decode, encode
+from protocol.acoustic.fields import FrameError, Reason, quantisation_error
+from protocol.acoustic.messages import (
+    SCHEMAS,
+    Award,
+    Bid,
+    Locked,
+    Message,
+    Notice,
+    Share,
+    Stage,
+    Status,
+    StatusFlag,
+    TargetRef,
+)
+
+__all__ = [
+    "MAX_FRAME_BYTES",
+    "SCHEMAS",
+    "SIZES",
+    "VERSION",
+    "Award",
+    "Bid",
+    "FrameError",
+    "Locked",
+    "Message",
+    "Notice",
+    "Reason",
+    "Share",
+    "Stage",
+    "Status",
+    "StatusFlag",
+    "TargetRef",
+    "decode",
+    "encode",
+    "quantisation_error",
+]

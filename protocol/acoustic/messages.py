@@ -1,0 +1,156 @@
+"""The acoustic message types and the field table each is sent as.
+
+Every message starts with ``src`` (the sender's robot id) and ``seq`` (its 8-bit frame
+counter, which wraps: the sender sends ``(seq + 1) & 0xFF`` next). Positions are
+``(x, y, z)`` in metres, z being depth, positive down.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import msgspec
+
+from protocol.acoustic.fields import Enumerated, Field, Flags, Group, Repeated, Scaled, UInt
+
+
+class Stage(enum.IntEnum):
+    """Where a robot is in its mission."""
+
+    IDLE = 0
+    CRUISE = 1
+    ALLIANCE = 2
+    CAPTURE = 3
+    RETURN = 4
+    FAILSAFE = 5
+
+
+class StatusFlag(enum.IntFlag):
+    """Health bits carried by STATUS."""
+
+    ARMED = 1
+    EKF_OK = 2
+    FAILSAFE = 4
+    LOW_LINK = 8
+    SPARE = 16  # reserved so the bit has a name; senders leave it clear
+
+
+class TargetRef(msgspec.Struct, frozen=True):
+    """A target, named by the robot that first noticed it and that robot's own counter."""
+
+    owner: int
+    number: int
+
+
+class Status(msgspec.Struct, frozen=True):
+    """A robot's periodic heartbeat: where it is, its mission stage and health flags."""
+
+    src: int
+    seq: int
+    position: tuple[float, float, float]
+    stage: Stage
+    flags: StatusFlag
+
+
+class Notice(msgspec.Struct, frozen=True):
+    """``position`` is the noticer's own estimated position when it perceived the target."""
+
+    src: int
+    seq: int
+    target: TargetRef
+    position: tuple[float, float, float]
+    intensity: float
+
+
+class Bid(msgspec.Struct, frozen=True):
+    """``cost`` is the bidder's estimated distance to the target, in metres."""
+
+    src: int
+    seq: int
+    target: TargetRef
+    cost: float
+
+
+class Award(msgspec.Struct, frozen=True):
+    """``position`` is the target estimate; ``members`` the 0..8 robot ids awarded it."""
+
+    src: int
+    seq: int
+    target: TargetRef
+    position: tuple[float, float, float]
+    members: tuple[int, ...]
+
+
+class Share(msgspec.Struct, frozen=True):
+    """One ABC bee's food source: its position, fitness and Limit counter ``trials``."""
+
+    src: int
+    seq: int
+    target: TargetRef
+    iteration: int
+    position: tuple[float, float, float]
+    fitness: float
+    trials: int
+
+
+class Locked(msgspec.Struct, frozen=True):
+    """``position`` is the locked target's position."""
+
+    src: int
+    seq: int
+    target: TargetRef
+    position: tuple[float, float, float]
+    intensity: float
+
+
+Message = Status | Notice | Bid | Award | Share | Locked
+
+
+# The shared field specs, declared once.
+def robot_id(name: str) -> UInt:
+    """A robot id: 8 bits, 1..254 (0 is reserved, 255 unused)."""
+    return UInt(name, 8, 1, 254)
+
+
+POSITION = Group(
+    "position",
+    (
+        Scaled("x", -50.0, 1000.0, 0.1),
+        Scaled("y", -50.0, 1000.0, 0.1),
+        Scaled("z", -10.0, 500.0, 0.1),
+    ),
+)
+TARGET = Group("target", (robot_id("owner"), UInt("number", 4)), make=TargetRef)
+INTENSITY = Scaled("intensity", 0.0, 655.35, 0.01)
+
+HEADER_FIELDS: tuple[Field, ...] = (robot_id("src"), UInt("seq", 8))
+
+
+@dataclass(frozen=True)
+class Schema:
+    """A message type: its 4-bit type number, its class and its payload field table."""
+
+    type_id: int
+    cls: type[Message]
+    fields: tuple[Field, ...]
+
+
+SCHEMAS: tuple[Schema, ...] = (
+    Schema(1, Status, (POSITION, Enumerated("stage", Stage, 3), Flags("flags", StatusFlag, 5))),
+    Schema(2, Notice, (TARGET, POSITION, INTENSITY)),
+    Schema(3, Bid, (TARGET, Scaled("cost", 0.0, 3276.7, 0.1))),
+    Schema(4, Award, (TARGET, POSITION, Repeated("members", robot_id("id"), 8))),
+    Schema(
+        5,
+        Share,
+        (
+            TARGET,
+            UInt("iteration", 8),
+            POSITION,
+            Scaled("fitness", -10.0, 645.35, 0.01),
+            UInt("trials", 4),
+        ),
+    ),
+    Schema(6, Locked, (TARGET, POSITION, INTENSITY)),
+)
