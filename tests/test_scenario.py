@@ -170,6 +170,18 @@ BAD = [
         "micromodem-rate0",
     ),
     ("acoustic-loss", PAPER + '\n[acoustic]\nprofile = "s2c"\nloss = 1.5\n', "acoustic.loss", "0"),
+    (
+        "acoustic-frame-too-small",
+        PAPER + '\n[acoustic]\nprofile = "nanomodem"\nframe_bytes = 16\n',
+        "acoustic.frame_bytes",
+        "the largest frame",
+    ),
+    (
+        "world-too-big",
+        replace("size_m = [100.0, 100.0, 100.0]", "size_m = [100.0, 100.0, 800.0]"),
+        "world.size_m[2]",
+        "acoustic frames",
+    ),
     ("acoustic-missing-profile", PAPER + "\n[acoustic]\nloss = 0.1\n", "acoustic.profile", "miss"),
     (
         "model-negative",

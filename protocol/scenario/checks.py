@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
+from protocol.acoustic import SIZES
 from protocol.scenario.errors import ScenarioError
 from protocol.scenario.schema import (
     MODEM_PROFILES,
@@ -20,6 +21,9 @@ from protocol.scenario.schema import (
 )
 
 ROBOT_ID_RANGE = (1, 254)  # MAVLink sysid 255 is the ground station; 0 is broadcast
+# Acoustic frames carry positions up to these (protocol/README.md, "Acoustic frames").
+MAX_WORLD_M = (1000.0, 1000.0, 500.0)
+LARGEST_FRAME = max(SIZES.values())
 
 
 def _positive(key: str, value: float) -> None:
@@ -61,8 +65,12 @@ def check(sc: Scenario) -> None:
 
 
 def _check_world(sc: Scenario) -> None:
-    for i, s in enumerate(sc.world.size_m):
+    for i, (s, most) in enumerate(zip(sc.world.size_m, MAX_WORLD_M, strict=True)):
         _positive(f"world.size_m[{i}]", s)
+        if s > most:
+            raise ScenarioError(
+                f"world.size_m[{i}]", f"{s} m is more than acoustic frames can carry ({most} m)"
+            )
     _finite("world.current_m_s", sc.world.current_m_s)
     _positive("world.water_density_kg_m3", sc.world.water_density_kg_m3)
     if not -2.0 <= sc.world.temperature_c <= 40.0:
@@ -140,8 +148,11 @@ def _check_models(sc: Scenario) -> None:
                 _positive(f"acoustic.{name}", getattr(a, name))
         if a.preamble_s is not None:
             _non_negative("acoustic.preamble_s", a.preamble_s)
-        if a.frame_bytes is not None and not 16 <= a.frame_bytes <= 4096:
-            raise ScenarioError("acoustic.frame_bytes", "must be between 16 and 4096")
+        if a.frame_bytes is not None and not LARGEST_FRAME <= a.frame_bytes <= 4096:
+            raise ScenarioError(
+                "acoustic.frame_bytes",
+                f"must be {LARGEST_FRAME} (the largest frame) to 4096, got {a.frame_bytes}",
+            )
 
 
 def _check_placements(sc: Scenario) -> None:

@@ -1,0 +1,159 @@
+"""Cruise strategies: where a robot goes next while no target is known (III-A).
+
+``ImprovedRandomWalk`` is the paper's; ``LevyWalk`` and ``Lawnmower`` are baselines with
+the same interface. Each returns the next goal from the robot's own knowledge.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from firmware_py.search.boltzmann import TemperatureSchedule, accept
+from firmware_py.search.evaluation import SignalHistory, evaluation
+from firmware_py.search.knowledge import Knowledge
+from firmware_py.search.memory import VisitedCells
+from firmware_py.search.types import SearchParams, Vec
+
+
+def random_direction(rng: np.random.Generator) -> Vec:
+    v = rng.normal(size=3)
+    return v / np.linalg.norm(v)
+
+
+class _Cruise:
+    def __init__(
+        self,
+        knowledge: Knowledge,
+        memory: VisitedCells,
+        params: SearchParams,
+        rng: np.random.Generator,
+    ) -> None:
+        self.knowledge, self.memory, self.params, self.rng = knowledge, memory, params, rng
+
+    def reset(self) -> None:
+        """A new cruise begins (at the start, or after an alliance dissolves)."""
+
+    def _clear(self, p: Vec, q: Vec) -> bool:
+        return not self.knowledge.path_blocked(p, q, self.knowledge.radius + 0.5)
+
+
+class ImprovedRandomWalk(_Cruise):
+    """Random direction and step (Eq. 4), skipping remembered cells, Boltzmann acceptance."""
+
+    def __init__(
+        self,
+        knowledge: Knowledge,
+        memory: VisitedCells,
+        params: SearchParams,
+        rng: np.random.Generator,
+    ) -> None:
+        super().__init__(knowledge, memory, params, rng)
+        self.schedule = TemperatureSchedule(params.t0, params.t_decay, params.t_min)
+        self.proposed = 0
+        self.rejected = 0
+
+    def reset(self) -> None:
+        self.schedule.reset()
+
+    def next_goal(self, p: Vec, t: float, history: SignalHistory) -> Vec:
+        prm = self.params
+        e_here = evaluation(p, t, history, self.knowledge, prm)
+        for _ in range(prm.proposals):
+            step = self.rng.uniform(prm.step_min_m, prm.step_max_m)
+            q = self.knowledge.clamp(p + random_direction(self.rng) * step)
+            if q in self.memory or not self._clear(p, q):
+                continue  # the memory list: never step to a remembered cell
+            self.proposed += 1
+            d_e = evaluation(q, t, history, self.knowledge, prm) - e_here
+            if accept(d_e, self.schedule.temperature, self.rng.random()):
+                self.schedule.cool()
+                return q
+            self.rejected += 1  # p stays p (Eq. 7): draw again
+        # Every draw was remembered, blocked or refused: head for the nearest new cell.
+        if self.memory.full:
+            self.memory.clear()  # the whole box is covered: start a fresh sweep
+        target = self.memory.nearest_unvisited(p)
+        assert target is not None
+        return self.knowledge.clamp(target)
+
+
+def mantegna_step(beta: float, rng: np.random.Generator) -> float:
+    """A Levy-stable step length by Mantegna's algorithm (heavy tail of index ``beta``)."""
+    sigma = (
+        math.gamma(1 + beta)
+        * math.sin(math.pi * beta / 2)
+        / (math.gamma((1 + beta) / 2) * beta * 2 ** ((beta - 1) / 2))
+    ) ** (1 / beta)
+    return abs(rng.normal(0.0, sigma)) / abs(rng.normal()) ** (1 / beta)
+
+
+class LevyWalk(_Cruise):
+    """Levy-flight cruise: uniform direction, heavy-tailed step; no memory, no acceptance."""
+
+    beta = 1.5
+
+    def next_goal(self, p: Vec, t: float, history: SignalHistory) -> Vec:
+        prm = self.params
+        longest = float(np.linalg.norm(self.knowledge.size))
+        q = p
+        for _ in range(prm.proposals):
+            step = min(prm.step_min_m * mantegna_step(self.beta, self.rng), longest)
+            step = max(step, prm.step_min_m)
+            q = self.knowledge.clamp(p + random_direction(self.rng) * step)
+            if self._clear(p, q):
+                break
+        return q
+
+
+class Lawnmower(_Cruise):
+    """Boustrophedon lanes along x, spaced so the notice spheres tile the y-z section,
+    split into contiguous blocks among the roster; a robot then sweeps the others' lanes."""
+
+    def __init__(
+        self,
+        knowledge: Knowledge,
+        memory: VisitedCells,
+        params: SearchParams,
+        rng: np.random.Generator,
+        *,
+        robot_id: int,
+        roster: tuple[int, ...],
+        notice_radius_m: float,
+    ) -> None:
+        super().__init__(knowledge, memory, params, rng)
+        self.waypoints = self._plan(robot_id, roster, notice_radius_m)
+        self.index = 0
+
+    def _plan(self, robot_id: int, roster: tuple[int, ...], radius: float) -> list[Vec]:
+        size = self.knowledge.size
+        spacing = radius * math.sqrt(2.0)  # a square grid of lanes: corners within radius
+        ys = _centres(size[1], spacing)
+        zs = _centres(size[2], spacing)
+        lanes: list[tuple[float, float]] = []
+        for iz, z in enumerate(zs):
+            for y in ys if iz % 2 == 0 else ys[::-1]:
+                lanes.append((y, z))
+        x0, x1 = self.knowledge.radius, size[0] - self.knowledge.radius
+        ranked = sorted(roster)
+        blocks = np.array_split(np.arange(len(lanes)), len(ranked))
+        mine = blocks[ranked.index(robot_id)]
+        start = int(mine[0]) if len(mine) else 0
+        order = [*range(start, len(lanes)), *range(start)]
+        points: list[Vec] = []
+        for n, lane in enumerate(order):
+            y, z = lanes[lane]
+            ends = (x0, x1) if n % 2 == 0 else (x1, x0)
+            points.extend(np.array([x, y, z]) for x in ends)
+        return points
+
+    def next_goal(self, p: Vec, t: float, history: SignalHistory) -> Vec:
+        q = self.waypoints[self.index % len(self.waypoints)]
+        self.index += 1
+        return q
+
+
+def _centres(length: float, spacing: float) -> list[float]:
+    n = max(1, math.ceil(length / spacing))
+    return [(i + 0.5) * length / n for i in range(n)]

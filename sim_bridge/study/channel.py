@@ -1,0 +1,48 @@
+"""The study's in-process channel: broadcast to every other robot, with delay and loss.
+
+Ideal by default (delivered at the next step). Pure and seeded; the acoustic channel
+model replaces it where a scenario names a modem profile.
+"""
+
+from __future__ import annotations
+
+import heapq
+
+import numpy as np
+
+
+class SimpleChannel:
+    def __init__(
+        self, ids: list[int], delay_s: float = 0.0, loss: float = 0.0, seed: int = 0
+    ) -> None:
+        self.ids = list(ids)
+        self.delay_s = delay_s
+        self.loss = loss
+        self.rng = np.random.default_rng(seed)
+        self._queue: list[tuple[float, int, int, bytes]] = []
+        self._n = 0
+        self.sent = 0
+        self.delivered = 0
+        self.lost = 0
+        self.bytes_sent: dict[int, int] = dict.fromkeys(self.ids, 0)
+
+    def send(self, t: float, src: int, frame: bytes) -> None:
+        self.sent += 1
+        self.bytes_sent[src] += len(frame)
+        for dst in self.ids:
+            if dst == src:
+                continue
+            if self.loss and self.rng.random() < self.loss:
+                self.lost += 1
+                continue
+            self._n += 1
+            heapq.heappush(self._queue, (t + self.delay_s, self._n, dst, frame))
+
+    def receive(self, t: float) -> dict[int, list[bytes]]:
+        """Frames due by time t, per receiver, in the order they were sent."""
+        out: dict[int, list[bytes]] = {}
+        while self._queue and self._queue[0][0] <= t:
+            _, _, dst, frame = heapq.heappop(self._queue)
+            out.setdefault(dst, []).append(frame)
+            self.delivered += 1
+        return out

@@ -1,0 +1,165 @@
+"""One fast-time run: N brains over kinematic robots and an in-process channel.
+
+The brains are the agents' own (firmware_py.search), fed only what a robot would have:
+its position (here the truth, as a perfect navigation solution), the intensity measured
+where it is (with the scenario's sensor noise), its sonar ranges and received frames.
+Success is judged from truth: a target counts as locked when a robot claims a lock
+within the lock radius of it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from firmware_py.search import BrainConfig, BrainInput, SearchParams, SignalModel, make_brain
+from protocol.mission_key import default_key
+from protocol.scenario import Scenario, radius_for
+from sim_bridge.study.channel import SimpleChannel
+from sim_bridge.study.kinematics import KinematicSwarm
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    dt_s: float = 0.5
+    delay_s: float = 0.0
+    loss: float = 0.0
+    trace_every_s: float = 0.0  # 0: no position trace
+    params: SearchParams = field(default_factory=SearchParams)
+
+
+@dataclass
+class RunResult:
+    method: str
+    seed: int
+    success: bool
+    time_to_all_locked_s: float
+    locked_at_s: list[float | None]
+    capture_iterations: int
+    evaluations: int
+    path_length_m: float
+    bytes_sent_per_robot: float
+    collisions: int
+    compute_s: float
+    frames_sent: int
+    frames_lost: int
+    trace: list[list[list[float]]] = field(default_factory=list)  # [time][robot][xyz]
+    fitness_curves: list[list[tuple[int, float]]] = field(default_factory=list)
+    lock_positions: list[list[float]] = field(default_factory=list)
+
+
+def signal_model(sc: Scenario) -> SignalModel:
+    s = sc.signal
+    return SignalModel(s.i_max, s.i_min, s.dis_min_m, s.dis_max_m, s.notice, s.lock)
+
+
+def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None) -> RunResult:
+    opts = opts or RunOptions()
+    cpu0 = time.process_time()
+    ids = [r.id for r in sc.robots]
+    key = default_key()
+    brains = [
+        make_brain(
+            method,
+            BrainConfig(
+                robot_id=r.id,
+                roster=tuple(ids),
+                world_size_m=sc.world.size_m,
+                signal=signal_model(sc),
+                key=key,
+                speed_m_s=sc.robot_model.max_speed_m_s,
+                robot_radius_m=sc.robot_model.radius_m,
+                params=opts.params,
+                seed=seed,
+            ),
+        )
+        for r in sc.robots
+    ]
+    swarm = KinematicSwarm(sc, np.array([r.position_m for r in sc.robots]))
+    channel = SimpleChannel(ids, opts.delay_s, opts.loss, seed=seed)
+    rng = np.random.default_rng([seed, 7])
+    noise = sc.sensors.intensity
+    sonar_max = sc.sensors.sonar.max_range_m
+    lock_r = radius_for(sc.signal.lock, sc.signal) + 0.5
+    locked_at: list[float | None] = [None] * len(sc.targets)
+    iterations = evaluations = 0
+    trace: list[list[list[float]]] = []
+    next_trace = 0.0
+    goals = swarm.p.copy()
+    speeds = np.full(len(ids), sc.robot_model.max_speed_m_s)
+    t = 0.0
+    steps = int(np.ceil(sc.limits.max_time_s / opts.dt_s))
+    for _ in range(steps + 1):
+        inbox = channel.receive(t)
+        s = swarm.intensity() + noise.bias + rng.normal(0.0, noise.noise, len(ids))
+        s = np.maximum(s, 0.0)
+        sonar = swarm.sonar(sonar_max)
+        for i, brain in enumerate(brains):
+            n_events = len(brain.events)
+            out = brain.step(
+                BrainInput(
+                    t=t,
+                    position=swarm.p[i].copy(),
+                    yaw_rad=0.0,
+                    intensity=float(s[i]),
+                    sonar=tuple(sonar[i]),
+                    sonar_max_m=sonar_max,
+                    frames=tuple(inbox.get(ids[i], ())),
+                )
+            )
+            goals[i] = out.goal
+            speeds[i] = out.speed_m_s
+            for frame in out.frames:
+                channel.send(t, ids[i], frame)
+            for ev in brain.events[n_events:]:
+                if ev.kind == "lock":
+                    k = _target_at(swarm, i, lock_r)
+                    if k is not None and locked_at[k] is None:
+                        locked_at[k] = t
+                        iterations += int(ev.data["iterations"])
+                        evaluations += int(ev.data["evaluations"])
+        if opts.trace_every_s and t >= next_trace:
+            trace.append(swarm.p.tolist())
+            next_trace = t + opts.trace_every_s
+        if all(x is not None for x in locked_at):
+            break
+        swarm.step(goals, speeds, opts.dt_s)
+        t += opts.dt_s
+    success = all(x is not None for x in locked_at)
+    return RunResult(
+        method=method,
+        seed=seed,
+        success=success,
+        time_to_all_locked_s=max(locked_at) if success else sc.limits.max_time_s,  # type: ignore[type-var]
+        locked_at_s=locked_at,
+        capture_iterations=iterations,
+        evaluations=evaluations,
+        path_length_m=float(swarm.path_m.sum()),
+        bytes_sent_per_robot=sum(channel.bytes_sent.values()) / len(ids),
+        collisions=swarm.collisions,
+        compute_s=time.process_time() - cpu0,
+        frames_sent=channel.sent,
+        frames_lost=channel.lost,
+        trace=trace,
+        fitness_curves=_fitness_curves(brains),
+        lock_positions=[e.data["position"] for b in brains for e in b.events if e.kind == "lock"],
+    )
+
+
+def _target_at(swarm: KinematicSwarm, i: int, radius: float) -> int | None:
+    d = np.linalg.norm(swarm.targets - swarm.p[i], axis=1)
+    k = int(np.argmin(d))
+    return k if d[k] <= radius else None
+
+
+def _fitness_curves(brains: list) -> list[list[tuple[int, float]]]:
+    """Best alliance fitness against iteration, one curve per alliance that searched."""
+    curves: dict[tuple, list[tuple[int, float]]] = {}
+    for b in brains:
+        for e in b.events:
+            if e.kind == "iteration":
+                key = (e.data["robot"], tuple(e.data["ref"]))
+                curves.setdefault(key, []).append((e.data["iteration"], e.data["best"]))
+    return list(curves.values())
