@@ -104,7 +104,7 @@ def test_config_file_keeps_multicast_off(tmp_path):
     assert "tcp/127.0.0.1:7000" in cfg.get_json("connect/endpoints")
     bad = tmp_path / "bad.json5"
     bad.write_text("{ mode: ")
-    with pytest.raises(ZenohConfigError, match="bad.json5"):
+    with pytest.raises(ZenohConfigError, match=r"bad\.json5"):
         make_config(bad)
 
 

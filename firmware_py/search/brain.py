@@ -406,20 +406,25 @@ class Brain:
             return
         if self._residual(pos, msg.intensity) <= self.signal.notice and msg.intensity > 0:
             return  # the sender is sensing a target already locked
-        if info is None:
-            self.targets[ref] = TargetInfo(TargetFlag.NOTICED, pos, msg.intensity, msg.src)
-        self.open_notices[ref] = (msg.src, t + self.prm.bid_window_s)
         mine = self.auction
-        if mine is not None and mine.ref != ref and self.alliance is None:
-            if np.linalg.norm(mine.position - pos) > self.notice_radius:
-                return  # another target: busy with my own auction
+        if (
+            mine is not None
+            and mine.ref != ref
+            and self.alliance is None
+            and np.linalg.norm(mine.position - pos) <= self.notice_radius
+        ):
             if auction.notice_wins((mine.intensity, self.id), (msg.intensity, msg.src)):
-                return
-            self.targets.pop(mine.ref, None)  # same target, theirs wins: withdraw, bid
+                return  # same target, mine wins: they will withdraw and bid in mine
+            self.targets.pop(mine.ref, None)  # theirs wins: withdraw, and bid
             self.auction = None
             self.capture = None
             self.flag = RobotFlag.CRUISING
             self._event(t, "withdraw", ref=mine.ref, to=ref)
+        if info is None:
+            self.targets[ref] = TargetInfo(TargetFlag.NOTICED, pos, msg.intensity, msg.src)
+        self.open_notices[ref] = (msg.src, t + self.prm.bid_window_s)
+        if mine is not None and self.auction is mine:
+            return  # busy with my own auction, for another target
         if self.flag is RobotFlag.CRUISING and self.alliance is None:
             cost = float(np.linalg.norm(self._position - pos))
             if cost <= self.value:
@@ -429,6 +434,11 @@ class Brain:
 
     def _on_bid(self, msg: ac.Bid, t: float) -> None:
         ref = _ref(msg.target)
+        for other, (leader, _) in list(self.open_notices.items()):
+            if leader == msg.src and other != ref:  # it bids elsewhere: it withdrew its own
+                del self.open_notices[other]
+                if self.targets.get(other) and not self.targets[other].members:
+                    del self.targets[other]
         _, deadline = self.open_notices.get(ref, (None, -np.inf))
         mine = self.auction is not None and self.auction.ref == ref
         if mine or t <= deadline:  # a bid after its deadline is late: ignored
