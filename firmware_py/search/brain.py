@@ -102,6 +102,8 @@ class Brain:
         self.value = float(np.linalg.norm(config.world_size_m))  # V: every bid profits
         self.notice_radius = self.signal.radius(self.signal.notice)
         self.lock_radius = self.signal.radius(self.signal.lock)
+        self._sensed_radius = self.prm.sensed_fraction * self.notice_radius
+        self._last_cell: tuple[int, int, int] | None = None
         self.cruise = cruise_factory(self)
         self._capture_factory = capture_factory
 
@@ -136,11 +138,14 @@ class Brain:
             self._receive(raw, t)
         if inp.sonar is not None:
             self.knowledge.add_sonar(p, inp.yaw_rad, inp.sonar, inp.sonar_max_m)
-        self.memory.add(p)
+        self._remember(p)
         if inp.intensity is not None:
-            self._latest = inp.intensity
-            self.history.add(p, inp.intensity)
-            self._on_intensity(p, inp.intensity, t)
+            # Everything downstream sees the reading less what the locked targets explain:
+            # a locked target is never chased again, nor does its glow mislead a search.
+            s = self._residual(p, inp.intensity)
+            self._latest = s
+            self.history.add(p, s)
+            self._on_intensity(p, s, t)
         self._advance(p, t)
         if t >= self._next_status:
             self._next_status = t + self.prm.status_period_s
@@ -171,17 +176,13 @@ class Brain:
         )
 
     def _on_intensity(self, p: Vec, s: float, t: float) -> None:
-        if s >= self.signal.lock and self._residual(p, s) >= self.signal.lock:
+        """React to a reading ``s`` (already less what locked targets explain)."""
+        if s >= self.signal.lock:
             ref = self.alliance.ref if self.alliance else self._new_ref()
             self._lock(ref, p, s, t)
             return
         if self.flag is RobotFlag.CRUISING:
-            if (
-                s > self.signal.notice
-                and self.auction is None
-                and self._residual(p, s) > self.signal.notice
-                and not self._known_nearby(p)
-            ):
+            if s > self.signal.notice and self.auction is None and not self._known_nearby(p):
                 self._open_auction(p, s, t)
             return
         if self.capture is None or self.alliance is None:
@@ -396,7 +397,13 @@ class Brain:
     def _on_status(self, msg: ac.Status, t: float) -> None:
         p = np.asarray(msg.position, dtype=np.float64)
         self.knowledge.add_peer(msg.src, t, p)
-        self.memory.add(p)
+        self.memory.add_sensed(p, self._sensed_radius)
+
+    def _remember(self, p: Vec) -> None:
+        cell = self.memory.cell(p)
+        if cell != self._last_cell:  # the sensed sphere only changes with the cell
+            self._last_cell = cell
+            self.memory.add_sensed(p, self._sensed_radius)
 
     def _on_notice(self, msg: ac.Notice, t: float) -> None:
         ref = _ref(msg.target)
@@ -405,7 +412,7 @@ class Brain:
         if info is not None and info.flag is TargetFlag.SEARCHED:
             return
         if self._residual(pos, msg.intensity) <= self.signal.notice and msg.intensity > 0:
-            return  # the sender is sensing a target already locked
+            return  # a target already locked (maybe the sender missed its LOCKED)
         mine = self.auction
         if (
             mine is not None

@@ -74,7 +74,8 @@ class ImprovedRandomWalk(_Cruise):
         # Every draw was remembered, blocked or refused: head for the nearest new cell.
         if self.memory.full:
             self.memory.clear()  # the whole box is covered: start a fresh sweep
-        target = self.memory.nearest_unvisited(p)
+        peers = self.knowledge.peer_positions(t, prm.peer_memory_s)
+        target = self.memory.nearest_unvisited(p, peers)
         assert target is not None
         return self.knowledge.clamp(target)
 

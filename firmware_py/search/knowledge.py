@@ -85,6 +85,10 @@ class Knowledge:
         closest = a + t[:, None] * ab
         return bool(np.min(np.sum((pts - closest) ** 2, axis=1)) < clearance_m**2)
 
+    def peer_positions(self, t: float, max_age_s: float) -> np.ndarray:
+        fresh = [q for tp, q in self.peers.values() if t - tp <= max_age_s]
+        return np.array(fresh).reshape(-1, 3)
+
     def peer_near(self, p: Vec, t: float, margin_m: float, max_age_s: float) -> bool:
         return any(
             t - tp <= max_age_s and float(np.sum((q - p) ** 2)) < margin_m**2

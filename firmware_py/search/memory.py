@@ -26,6 +26,19 @@ class VisitedCells:
     def add(self, p: Vec) -> None:
         self._cells.add(self.cell(p))
 
+    def add_sensed(self, p: Vec, radius_m: float) -> None:
+        """Remember every cell whose centre lies within ``radius_m`` of p: a robot that
+        passed there without noticing a target has examined all of them."""
+        p = np.asarray(p, dtype=np.float64)
+        top = np.array(self.shape) - 1
+        lo = np.clip(np.floor((p - radius_m) / self.cell_m).astype(int), 0, top)
+        hi = np.clip(np.floor((p + radius_m) / self.cell_m).astype(int), 0, top)
+        axes = [np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)]
+        idx = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+        near = np.sum(((idx + 0.5) * self.cell_m - p) ** 2, axis=1) <= radius_m**2
+        self._cells.update(map(tuple, idx[near].tolist()))
+        self._cells.add(self.cell(p))
+
     def __contains__(self, p: Vec) -> bool:
         return self.cell(p) in self._cells
 
@@ -39,16 +52,22 @@ class VisitedCells:
     def clear(self) -> None:
         self._cells.clear()
 
-    def nearest_unvisited(self, p: Vec) -> Vec | None:
-        """Centre of the closest cell not in the list (None when every cell is)."""
+    def nearest_unvisited(self, p: Vec, peers: np.ndarray | None = None) -> Vec | None:
+        """Centre of the closest cell not in the list (None when every cell is). With the
+        peers' last known positions, prefer cells nearer this robot than to any peer, so
+        robots heading for new ground spread out instead of racing for the same cell."""
         if self.full:
             return None
         grid = np.indices(self.shape).reshape(3, -1).T
         if self._cells:
             visited = np.array(sorted(self._cells))
-            flat = np.ravel_multi_index(visited.T, self.shape)
             mask = np.ones(len(grid), bool)
-            mask[flat] = False
+            mask[np.ravel_multi_index(visited.T, self.shape)] = False
             grid = grid[mask]
         centres = (grid + 0.5) * self.cell_m
-        return centres[np.argmin(np.linalg.norm(centres - p, axis=1))]
+        mine = np.linalg.norm(centres - p, axis=1)
+        if peers is not None and len(peers):
+            theirs = np.min(np.linalg.norm(centres[:, None, :] - peers[None], axis=2), axis=1)
+            if np.any(mine <= theirs):
+                mine = np.where(mine <= theirs, mine, np.inf)
+        return centres[np.argmin(mine)]

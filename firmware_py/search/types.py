@@ -75,6 +75,9 @@ class SearchParams:
     step_min_m: float = 6.0
     step_max_m: float = 14.0
     memory_cell_m: float = 10.0
+    # a cell counts as visited once a robot passed within this fraction of the notice
+    # radius of its centre: it would have noticed a target there
+    sensed_fraction: float = 0.6
     proposals: int = 24  # fresh candidates drawn before falling back to the nearest unvisited cell
     t0: float = 1.0  # temperature schedule T_k = max(t_min, t0 * decay^k), k = accepted steps
     t_decay: float = 0.97
