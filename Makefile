@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test test-slow lint bench
+.PHONY: test test-slow lint bench study
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -23,3 +23,7 @@ test-slow: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m bench
+
+study: $(STAMP)
+	$(VENV)/bin/asr-swarm study --scenario scenarios/paper.toml \
+		--methods iabc,abc,pso,lawnmower,levy --runs 100 --out out/study
