@@ -15,6 +15,7 @@ from collections.abc import Sequence
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "validate": ("asr_swarm.validate", "check a scenario file and print its summary"),
+    "sim": ("sim_bridge.sim_cli", "the sim bridge: the robots and the water on the mesh"),
     "study": ("sim_bridge.study.cli", "compare search methods in fast time over many runs"),
 }
 

@@ -74,8 +74,12 @@ class Clock(_Msg):
 
 
 class ClockAck(_Msg):
+    """An agent finished ``tick``; it has sent ``can_frames`` CAN frames in all, so the sim
+    can wait for those to arrive too (they travel on another bus) before stepping on."""
+
     id: int
     tick: int
+    can_frames: int = 0
 
 
 # The acoustic link: what a modem is handed and what it hands back.

@@ -68,3 +68,33 @@ def make_config(
         return zenoh.Config.from_json5(json.dumps(d))
     except Exception as exc:
         raise ZenohConfigError(f"zenoh endpoints rejected: {exc}") from None
+
+
+def add_arguments(parser: Any, *, hub: bool = False) -> None:
+    """The Zenoh flags every process takes. A hub (the sim bridge) listens on the default
+    endpoint; everyone else connects to it."""
+    g = parser.add_argument_group("zenoh")
+    connect_default = "none" if hub else DEFAULT_ENDPOINT
+    listen_default = DEFAULT_ENDPOINT if hub else "none"
+    g.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh json5 config file")
+    g.add_argument(
+        "--connect",
+        metavar="ENDPOINT",
+        action="append",
+        help=f"connect to this endpoint, repeatable (default: {connect_default})",
+    )
+    g.add_argument(
+        "--listen",
+        metavar="ENDPOINT",
+        action="append",
+        help=f"listen on this endpoint, repeatable (default: {listen_default})",
+    )
+
+
+def config_from_args(args: Any, *, hub: bool = False) -> Any:
+    """The ``zenoh.Config`` for parsed ``add_arguments`` flags."""
+    connect, listen = args.connect, args.listen
+    if args.zenoh_config is None:
+        connect = connect if connect is not None else ([] if hub else [DEFAULT_ENDPOINT])
+        listen = listen if listen is not None else ([DEFAULT_ENDPOINT] if hub else [])
+    return make_config(args.zenoh_config, connect=connect, listen=listen)

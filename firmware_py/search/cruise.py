@@ -7,6 +7,7 @@ the same interface. Each returns the next goal from the robot's own knowledge.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -22,15 +23,12 @@ def random_direction(rng: np.random.Generator) -> Vec:
     return v / np.linalg.norm(v)
 
 
+@dataclass(eq=False)
 class _Cruise:
-    def __init__(
-        self,
-        knowledge: Knowledge,
-        memory: VisitedCells,
-        params: SearchParams,
-        rng: np.random.Generator,
-    ) -> None:
-        self.knowledge, self.memory, self.params, self.rng = knowledge, memory, params, rng
+    knowledge: Knowledge
+    memory: VisitedCells
+    params: SearchParams
+    rng: np.random.Generator
 
     def reset(self) -> None:
         """A new cruise begins (at the start, or after an alliance dissolves)."""
@@ -39,20 +37,16 @@ class _Cruise:
         return not self.knowledge.path_blocked(p, q, self.knowledge.radius + 0.5)
 
 
+@dataclass(eq=False)
 class ImprovedRandomWalk(_Cruise):
     """Random direction and step (Eq. 4), skipping remembered cells, Boltzmann acceptance."""
 
-    def __init__(
-        self,
-        knowledge: Knowledge,
-        memory: VisitedCells,
-        params: SearchParams,
-        rng: np.random.Generator,
-    ) -> None:
-        super().__init__(knowledge, memory, params, rng)
-        self.schedule = TemperatureSchedule(params.t0, params.t_decay, params.t_min)
-        self.proposed = 0
-        self.rejected = 0
+    proposed: int = 0
+    rejected: int = 0
+
+    def __post_init__(self) -> None:
+        prm = self.params
+        self.schedule = TemperatureSchedule(prm.t0, prm.t_decay, prm.t_min)
 
     def reset(self) -> None:
         self.schedule.reset()
@@ -90,6 +84,7 @@ def mantegna_step(beta: float, rng: np.random.Generator) -> float:
     return abs(rng.normal(0.0, sigma)) / abs(rng.normal()) ** (1 / beta)
 
 
+@dataclass(eq=False)
 class LevyWalk(_Cruise):
     """Levy-flight cruise: uniform direction, heavy-tailed step; no memory, no acceptance."""
 
@@ -108,23 +103,17 @@ class LevyWalk(_Cruise):
         return q
 
 
+@dataclass(eq=False)
 class Lawnmower(_Cruise):
     """Boustrophedon lanes along x, spaced so the notice spheres tile the y-z section,
     split into contiguous blocks among the roster; a robot then sweeps the others' lanes."""
 
-    def __init__(
-        self,
-        knowledge: Knowledge,
-        memory: VisitedCells,
-        params: SearchParams,
-        rng: np.random.Generator,
-        *,
-        robot_id: int,
-        roster: tuple[int, ...],
-        notice_radius_m: float,
-    ) -> None:
-        super().__init__(knowledge, memory, params, rng)
-        self.waypoints = self._plan(robot_id, roster, notice_radius_m)
+    robot_id: int = field(kw_only=True)
+    roster: tuple[int, ...] = field(kw_only=True)
+    notice_radius_m: float = field(kw_only=True)
+
+    def __post_init__(self) -> None:
+        self.waypoints = self._plan(self.robot_id, self.roster, self.notice_radius_m)
         self.index = 0
 
     def _plan(self, robot_id: int, roster: tuple[int, ...], radius: float) -> list[Vec]:

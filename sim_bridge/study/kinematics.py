@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol.scenario import Scenario, intensity
+from sim_bridge.raycast import ranges
 
 Arr = NDArray[np.float64]
 
@@ -42,22 +43,9 @@ class KinematicSwarm:
         return intensity(d, self.signal).sum(axis=1)
 
     def sonar(self, max_range: float) -> Arr:
-        """Range along each beam to the nearest obstacle sphere or wall, capped at max_range."""
-        out = np.full((self.n, 6), max_range)
-        for b, u in enumerate(BEAMS):
-            # walls: distance along u to the face it points at
-            axis = int(np.argmax(np.abs(u)))
-            wall = np.where(u[axis] > 0, self.size[axis] - self.p[:, axis], self.p[:, axis])
-            out[:, b] = np.minimum(out[:, b], np.maximum(wall - self.r, 0.0))
-            if len(self.obst_r):
-                oc = self.obst_c[None, :, :] - self.p[:, None, :]  # (n, m, 3)
-                along = oc @ u
-                perp2 = np.sum(oc**2, axis=2) - along**2
-                hit = (along > 0) & (perp2 <= self.obst_r**2)
-                dist = along - np.sqrt(np.maximum(self.obst_r**2 - perp2, 0.0)) - self.r
-                dist = np.where(hit, np.maximum(dist, 0.0), np.inf)
-                out[:, b] = np.minimum(out[:, b], dist.min(axis=1))
-        return out
+        """Range along each world-aligned beam to the nearest obstacle or wall (max_range caps)."""
+        beams = np.broadcast_to(BEAMS, (self.n, *BEAMS.shape))
+        return ranges(self.p, beams, self.size, self.obst_c, self.obst_r, self.r, max_range)
 
     def step(self, goals: Arr, speeds: Arr, dt: float) -> None:
         delta = goals - self.p

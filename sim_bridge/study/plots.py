@@ -86,9 +86,9 @@ def fitness(sc: Scenario, run: RunResult, path: Path) -> None:
     """Best fitness against iteration, one curve per robot and alliance (the paper's Fig. 10)."""
     fig = Figure(figsize=(8, 4.5))
     ax = fig.add_subplot()
-    for k, curve in enumerate(run.fitness_curves):
+    for label, curve in run.fitness_curves.items():
         it, best = zip(*curve, strict=True)
-        ax.plot(it, best, marker=".", ms=4, lw=1.2, label=f"curve {k + 1}")
+        ax.plot(it, best, marker=".", ms=4, lw=1.2, label=label)
     ax.axhline(
         sc.signal.lock, color="k", ls="--", lw=1, label=f"lock level I2 = {sc.signal.lock:g}"
     )

@@ -57,7 +57,7 @@ def aggregate(results: Iterable[RunResult]) -> dict[str, dict[str, object]]:
 def run_fitness(r: RunResult) -> float | None:
     """The best fitness a run's capture reached: the highest last best value over its
     alliances' fitness curves (None when no alliance searched)."""
-    finals = [curve[-1][1] for curve in r.fitness_curves if curve]
+    finals = [curve[-1][1] for curve in r.fitness_curves.values() if curve]
     return max(finals) if finals else None
 
 

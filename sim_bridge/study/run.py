@@ -46,7 +46,8 @@ class RunResult:
     frames_sent: int
     frames_lost: int
     trace: list[list[list[float]]] = field(default_factory=list)  # [time][robot][xyz]
-    fitness_curves: list[list[tuple[int, float]]] = field(default_factory=list)
+    # 'robot r, target o.n' -> [(iteration, best fitness)]
+    fitness_curves: dict[str, list[tuple[int, float]]] = field(default_factory=dict)
     lock_positions: list[list[float]] = field(default_factory=list)
 
 
@@ -154,12 +155,13 @@ def _target_at(swarm: KinematicSwarm, i: int, radius: float) -> int | None:
     return k if d[k] <= radius else None
 
 
-def _fitness_curves(brains: list) -> list[list[tuple[int, float]]]:
-    """Best alliance fitness against iteration, one curve per alliance that searched."""
-    curves: dict[tuple, list[tuple[int, float]]] = {}
+def _fitness_curves(brains: list) -> dict[str, list[tuple[int, float]]]:
+    """Best alliance fitness against iteration, one curve per robot and alliance."""
+    curves: dict[str, list[tuple[int, float]]] = {}
     for b in brains:
         for e in b.events:
             if e.kind == "iteration":
-                key = (e.data["robot"], tuple(e.data["ref"]))
+                owner, number = e.data["ref"]
+                key = f"robot {e.data['robot']}, target {owner}.{number}"
                 curves.setdefault(key, []).append((e.data["iteration"], e.data["best"]))
-    return list(curves.values())
+    return curves

@@ -1,0 +1,68 @@
+"""The ASR's frames and water-jet layout: one definition for the physics and the allocation.
+
+World frame: the scenario's, x and y horizontal, z depth (positive down), read as NED
+(x north, y east, z down). Body frame: FRD (x forward, y right, z down). Attitude is
+(roll, pitch, yaw), Z-Y-X Tait-Bryan angles; yaw 0 faces +x and grows towards +y.
+
+Four water-jets sit in the lower hemisphere at azimuths 45, 135, 225 and 315 degrees
+from +x, ``JET_RADIUS_M`` from the vertical axis and ``JET_BELOW_M`` below the centre.
+Each nozzle turns on two servos: yaw psi about body z (from +x) and pitch theta (down
+from the horizontal). A pump pushes one way only, so a jet's force on the robot is
+T * d(psi, theta) with T >= 0 and d = (cos theta cos psi, cos theta sin psi, sin theta).
+The centre of gravity is ``CG_BELOW_M`` below the centre of buoyancy, so the sphere rights
+itself in roll and pitch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+N_JETS = 4
+JET_AZIMUTH_RAD = np.radians([45.0, 135.0, 225.0, 315.0])
+JET_RADIUS_M = 0.09
+JET_BELOW_M = 0.03
+CG_BELOW_M = 0.02
+
+Arr = NDArray[np.float64]
+
+
+def jet_positions() -> Arr:
+    """(4, 3) body-frame positions of the nozzles."""
+    a = JET_AZIMUTH_RAD
+    return np.stack(
+        [JET_RADIUS_M * np.cos(a), JET_RADIUS_M * np.sin(a), np.full(N_JETS, JET_BELOW_M)], 1
+    )
+
+
+_JETS = jet_positions()
+
+
+def thrust_directions(yaw_rad: ArrayLike, pitch_rad: ArrayLike) -> Arr:
+    """(..., 4, 3) unit vectors of the jets' forces for nozzle angles of shape (..., 4)."""
+    psi, theta = np.asarray(yaw_rad, dtype=np.float64), np.asarray(pitch_rad, dtype=np.float64)
+    c = np.cos(theta)
+    return np.stack([c * np.cos(psi), c * np.sin(psi), np.sin(theta)], axis=-1)
+
+
+def wrench(thrust_n: ArrayLike, yaw_rad: ArrayLike, pitch_rad: ArrayLike) -> tuple[Arr, Arr]:
+    """Body-frame force (..., 3) and torque about the centre (..., 3) of the four jets."""
+    f = np.asarray(thrust_n, dtype=np.float64)[..., None] * thrust_directions(yaw_rad, pitch_rad)
+    fx, fy, fz = f[..., 0], f[..., 1], f[..., 2]
+    rx, ry, rz = _JETS.T  # r x f written out: np.cross costs more than the rest here
+    torque = np.stack([ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx], -1)
+    return f.sum(axis=-2), torque.sum(axis=-2)
+
+
+def rotation(roll: ArrayLike, pitch: ArrayLike, yaw: ArrayLike) -> Arr:
+    """(..., 3, 3) body-to-world rotation matrices (Z-Y-X)."""
+    r, p, y = (np.asarray(v, dtype=np.float64) for v in (roll, pitch, yaw))
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.stack(
+        [
+            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+            np.stack([-sp, cp * sr, cp * cr], -1),
+        ],
+        -2,
+    )

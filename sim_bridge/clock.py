@@ -1,0 +1,78 @@
+"""The sim's clock (DESIGN.md §4): pacing against the wall, and the lockstep barrier.
+
+Pacing: sim time runs ``speedup`` times faster than the wall (1 is real time; ``inf``
+is as fast as the work allows). Lockstep adds a barrier in the manner of ArduPilot and
+PX4 SITL: tick n+1 is stepped only once every registered agent has acknowledged tick n.
+An agent registers by acknowledging any tick; one that stays silent past the timeout
+(wall seconds, so a stalled agent cannot freeze the sim) is dropped from the barrier and
+reported, and joins again when it next acknowledges. Pure logic: callers pass the wall
+time in, so both classes are tested without sleeping.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+
+@dataclass
+class Pacer:
+    speedup: float  # sim seconds per wall second; math.inf: unpaced
+    wall0: float = 0.0
+    sim0: float = 0.0
+
+    def start(self, wall: float, sim: float = 0.0) -> None:
+        self.wall0, self.sim0 = wall, sim
+
+    def wall_deadline(self, sim: float) -> float:
+        """When, on the wall clock, sim time ``sim`` is due."""
+        if math.isinf(self.speedup):
+            return -math.inf
+        return self.wall0 + (sim - self.sim0) / self.speedup
+
+    def real_time_factor(self, wall: float, sim: float) -> float:
+        elapsed = wall - self.wall0
+        return (sim - self.sim0) / elapsed if elapsed > 0 else 0.0
+
+
+@dataclass
+class Barrier:
+    timeout_s: float  # wall seconds an agent may take over one tick
+    expected: set[int] = field(default_factory=set)  # agents awaited before they first ack
+    members: dict[int, int] = field(default_factory=dict)  # id -> last tick acked
+    can_frames: dict[int, int] = field(default_factory=dict)  # id -> CAN frames it has sent
+    dropped: list[tuple[int, int]] = field(default_factory=list)  # (id, tick) reports
+    _waiting_since: float | None = None
+
+    def ack(self, robot_id: int, tick: int, can_frames: int = 0) -> None:
+        self.members[robot_id] = max(tick, self.members.get(robot_id, -1))
+        self.can_frames[robot_id] = max(can_frames, self.can_frames.get(robot_id, 0))
+        self.expected.discard(robot_id)
+
+    def missing(self, tick: int, can_received: Mapping[int, int]) -> set[int]:
+        """Agents (registered or expected) that have not acknowledged ``tick``, or whose
+        CAN frames sent before the acknowledgement have not all arrived."""
+        late = {
+            i
+            for i, last in self.members.items()
+            if last < tick or can_received.get(i, 0) < self.can_frames.get(i, 0)
+        }
+        return late | self.expected
+
+    def ready(self, tick: int, wall: float, can_received: Mapping[int, int]) -> bool:
+        """May tick+1 be stepped? Drops whoever has kept it waiting past the timeout."""
+        missing = self.missing(tick, can_received)
+        if not missing:
+            self._waiting_since = None
+            return True
+        if self._waiting_since is None:
+            self._waiting_since = wall
+        if wall - self._waiting_since < self.timeout_s:
+            return False
+        for i in sorted(missing):
+            self.members.pop(i, None)
+            self.expected.discard(i)
+            self.dropped.append((i, tick))
+        self._waiting_since = None
+        return True
