@@ -74,12 +74,14 @@ class Clock(_Msg):
 
 
 class ClockAck(_Msg):
-    """An agent finished ``tick``; it has sent ``can_frames`` CAN frames in all, so the sim
-    can wait for those to arrive too (they travel on another bus) before stepping on."""
+    """An agent finished ``tick``; it has sent ``can_frames`` CAN frames and
+    ``modem_frames`` acoustic frames in all, so the sim and the acoustic emulator can wait
+    for those to arrive too (they travel on other links) before going on."""
 
     id: int
     tick: int
     can_frames: int = 0
+    modem_frames: int = 0
 
 
 # The acoustic link: what a modem is handed and what it hands back.

@@ -1,0 +1,92 @@
+"""The agent's MAVLink link to the ground station (DESIGN.md §5, protocol/mavlink.py).
+
+Telemetry goes out signed as this robot (sysid = robot id, MAV_TYPE_SUBMARINE). Incoming
+COMMAND_LONGs are checked (signature, command set) and every one is answered with
+COMMAND_ACK: a refused one with its refusal result and a STATUSTEXT saying why.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable, Sequence
+
+from pymavlink.dialects.v20 import common as mav
+
+from protocol import mavlink as mp
+from protocol.acoustic import Stage
+from protocol.mavlink_link import Frame, check_command, open_link, send_ack
+
+# a command handler returns None to accept, or the reason it refuses
+Handler = Callable[[mav.MAVLink_command_long_message], mp.Refusal | None]
+
+
+class MavlinkIO:
+    def __init__(self, url: str, robot_id: int, key: bytes) -> None:
+        self.link = open_link(url, robot_id, mp.ROBOT_COMPID, key, sign_outgoing=True)
+        self.last_gcs_heartbeat: float | None = None  # agent time
+        self.sent: Counter[str] = Counter()
+        self.commands: Counter[str] = Counter()  # accepted / refused: <reason>
+
+    def close(self) -> None:
+        self.link.close()
+
+    # ---------------------------------------------------------------- telemetry out
+    def heartbeat(self, stage: Stage, armed: bool) -> None:
+        self.link.mav.heartbeat_send(**mp.heartbeat_fields(stage, armed))
+        self.sent["HEARTBEAT"] += 1
+
+    def sys_status(self, present: int, healthy: int, load_permille: int) -> None:
+        self.link.mav.sys_status_send(
+            present, present, healthy, load_permille, 0, -1, -1, 0, 0, 0, 0, 0, 0
+        )
+        self.sent["SYS_STATUS"] += 1
+
+    def attitude(self, t: float, rpy: Sequence[float], rates: Sequence[float]) -> None:
+        self.link.mav.attitude_send(_ms(t), *map(float, rpy), *map(float, rates))
+        self.sent["ATTITUDE"] += 1
+
+    def local_position(self, t: float, pos: Sequence[float], vel: Sequence[float]) -> None:
+        # the scenario frame is NED already (protocol/vehicle.py)
+        self.link.mav.local_position_ned_send(_ms(t), *map(float, pos), *map(float, vel))
+        self.sent["LOCAL_POSITION_NED"] += 1
+
+    def named_float(self, t: float, name: mp.NamedFloat, value: float) -> None:
+        self.link.mav.named_value_float_send(_ms(t), name.value.encode(), float(value))
+        self.sent["NAMED_VALUE_FLOAT"] += 1
+
+    def named_int(self, t: float, name: mp.NamedInt, value: int) -> None:
+        self.link.mav.named_value_int_send(_ms(t), name.value.encode(), int(value))
+        self.sent["NAMED_VALUE_INT"] += 1
+
+    def text(self, st: mp.StatusText) -> None:
+        self.link.mav.statustext_send(st.severity, st.text.encode())
+        self.sent["STATUSTEXT"] += 1
+
+    # ---------------------------------------------------------------- commands in
+    def poll(self, now: float, handle: Handler, budget: int = 20) -> None:
+        """Read what has arrived (at most ``budget`` frames) and answer every command."""
+        for _ in range(budget):
+            frame = self.link.recv(0.0)
+            if frame is None:
+                return
+            self._take(now, frame, handle)
+
+    def _take(self, now: float, frame: Frame, handle: Handler) -> None:
+        msg = frame.msg
+        kind = msg.get_type()
+        if kind == "HEARTBEAT" and msg.get_srcSystem() == mp.GCS_SYSID and frame.trusted:
+            self.last_gcs_heartbeat = now
+        if kind not in mp.COMMAND_MESSAGES:
+            return
+        refusal = check_command(frame) or handle(msg)
+        if refusal is None:
+            self.commands["accepted"] += 1
+            send_ack(self.link, msg, mp.RESULT_ACCEPTED)
+            return
+        self.commands[f"refused: {refusal.value}"] += 1
+        send_ack(self.link, msg, mp.REFUSAL_RESULT[refusal])
+        self.text(mp.refused_text(int(getattr(msg, "command", 0)), refusal))
+
+
+def _ms(t: float) -> int:
+    return int(max(t, 0.0) * 1000) & 0xFFFFFFFF

@@ -1,0 +1,79 @@
+"""Failsafes in the manner of ArduSub: each a small named rule with a timeout and an action.
+
+A rule is fed the last time its condition was good (a heartbeat heard, the EKF healthy,
+the ESCs fault-free, the IMU heard); it trips when that is ``timeout_s`` old and clears
+when the condition is good again. The agent acts on the most severe tripped action and
+reports every trip and clear (STATUSTEXT) and counts them. Pure logic.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+
+class Action(enum.IntEnum):
+    """In rising severity: the agent does the most severe action any tripped rule asks."""
+
+    NONE = 0
+    HOLD = 1  # hold position and depth
+    SURFACE = 2  # stop searching, rise to the surface
+    STOP = 3  # zero thrust
+
+
+@dataclass
+class Rule:
+    name: str
+    timeout_s: float
+    action: Action
+    tripped: bool = False
+    trips: int = 0
+
+    def update(self, t: float, last_ok: float | None) -> str | None:
+        """'tripped' or 'cleared' when the state changes; None otherwise. ``last_ok`` None:
+        the rule does not apply yet (e.g. no ground station has ever been heard)."""
+        bad = last_ok is not None and t - last_ok >= self.timeout_s
+        if bad and not self.tripped:
+            self.tripped, self.trips = True, self.trips + 1
+            return "tripped"
+        if not bad and self.tripped:
+            self.tripped = False
+            return "cleared"
+        return None
+
+
+@dataclass
+class Failsafes:
+    rules: dict[str, Rule] = field(default_factory=dict)
+
+    @classmethod
+    def standard(cls, gcs_loss_action: Action = Action.HOLD) -> Failsafes:
+        """The agent's rules (the names are the STATUSTEXT names)."""
+        rules = [
+            Rule("gcs_lost", 5.0, gcs_loss_action),  # ground-station heartbeat, once seen
+            Rule("ekf", 2.0, Action.SURFACE),  # EKF unhealthy
+            Rule("esc", 0.5, Action.SURFACE),  # an ESC fault bit, or its heartbeat gone
+            Rule("sensor", 1.0, Action.STOP),  # the IMU silent: no attitude, no prediction
+            Rule("stall", 2.0, Action.STOP),  # the fast loop stopped
+        ]
+        return cls({r.name: r for r in rules})
+
+    def update(self, t: float, last_ok: dict[str, float | None]) -> list[tuple[str, str]]:
+        """Feed each rule its last good time; returns (rule, 'tripped' | 'cleared') events."""
+        events = []
+        for name, rule in self.rules.items():
+            change = rule.update(t, last_ok.get(name))
+            if change:
+                events.append((name, change))
+        return events
+
+    @property
+    def action(self) -> Action:
+        return max((r.action for r in self.rules.values() if r.tripped), default=Action.NONE)
+
+    @property
+    def active(self) -> list[str]:
+        return [n for n, r in self.rules.items() if r.tripped]
+
+    def counts(self) -> dict[str, int]:
+        return {n: r.trips for n, r in self.rules.items()}

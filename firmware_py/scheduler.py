@@ -1,0 +1,101 @@
+"""The agent's task table, in the manner of ArduPilot's AP_Scheduler.
+
+One table of (task, rate, time budget). ``run_due(now)`` runs, in table order, every task
+whose next start has come, and keeps honest figures per task: the achieved rate,
+lateness (how long after its due time a run started: median, p99, max), overruns (a run
+that took longer than its budget) and slips (a run that started two or more periods
+late). Lateness is on the agent's clock (sim seconds, which in real time are wall
+seconds); run time is measured on the wall, because a budget is CPU the robot has.
+A slipped task is not run twice to catch up: its next start is re-based on now.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from protocol.messages import LoopFigures
+
+WINDOW = 2000  # lateness samples kept per task for the percentiles
+
+
+@dataclass
+class Task:
+    name: str
+    rate_hz: float
+    budget_s: float
+    run: Callable[[float], None]  # called with the agent's time
+    next_due: float = 0.0
+    runs: int = 0
+    overruns: int = 0
+    slips: int = 0
+    first: float | None = None
+    last: float | None = None
+    lateness: deque[float] = field(default_factory=lambda: deque(maxlen=WINDOW))
+    worst_late: float = 0.0
+    worst_run: float = 0.0
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate_hz
+
+    def figures(self) -> LoopFigures:
+        late = np.asarray(self.lateness) * 1e3 if self.lateness else np.zeros(1)
+        span = (self.last - self.first) if self.first is not None and self.last else 0.0
+        rate = (self.runs - 1) / span if span > 0 else 0.0
+        return LoopFigures(
+            rate_hz=round(rate, 3),
+            runs=self.runs,
+            lateness_median_ms=float(np.median(late)),
+            lateness_p99_ms=float(np.percentile(late, 99)),
+            lateness_max_ms=self.worst_late * 1e3,
+            overruns=self.overruns,
+            slips=self.slips,
+        )
+
+
+class Scheduler:
+    def __init__(self, tasks: list[Task], wall: Callable[[], float] = time.perf_counter) -> None:
+        self.tasks = tasks
+        self.wall = wall
+
+    def start(self, now: float) -> None:
+        for task in self.tasks:
+            task.next_due = now
+
+    def next_due(self) -> float:
+        return min(t.next_due for t in self.tasks)
+
+    def run_due(self, now: float) -> int:
+        """Run every task that is due at ``now``; returns how many ran."""
+        ran = 0
+        for task in self.tasks:
+            if now + 1e-9 < task.next_due:
+                continue
+            late = max(0.0, now - task.next_due)
+            if late >= 2 * task.period:
+                task.slips += 1
+            task.lateness.append(late)
+            task.worst_late = max(task.worst_late, late)
+            t0 = self.wall()
+            task.run(now)
+            took = self.wall() - t0
+            task.worst_run = max(task.worst_run, took)
+            if took > task.budget_s:
+                task.overruns += 1
+            task.runs += 1
+            task.first = now if task.first is None else task.first
+            task.last = now
+            # the next start keeps the grid unless the task slipped off it
+            task.next_due += task.period
+            if task.next_due <= now:
+                task.next_due = now + task.period
+            ran += 1
+        return ran
+
+    def figures(self) -> dict[str, LoopFigures]:
+        return {t.name: t.figures() for t in self.tasks}
