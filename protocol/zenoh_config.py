@@ -14,6 +14,9 @@ from collections.abc import Sequence
 from typing import Any
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+# Peers do not route for each other, so every process also listens (on a free loopback
+# port unless told otherwise) and gossip tells the others where: the mesh is complete.
+EPHEMERAL_ENDPOINT = "tcp/127.0.0.1:0"
 
 
 class ZenohConfigError(ValueError):
@@ -45,7 +48,7 @@ def make_config(
     """A ``zenoh.Config``: from a json5 file or from endpoints; multicast scouting off.
 
     Endpoints given here override the file's. Without either, the process connects to
-    DEFAULT_ENDPOINT and listens on none.
+    DEFAULT_ENDPOINT and listens on a free loopback port.
     """
     import zenoh  # imported here so that protocol/ stays importable without a session
 
@@ -62,7 +65,7 @@ def make_config(
         return cfg
     d = config_dict(
         connect=(DEFAULT_ENDPOINT,) if connect is None else connect,
-        listen=() if listen is None else listen,
+        listen=(EPHEMERAL_ENDPOINT,) if listen is None else listen,
     )
     try:
         return zenoh.Config.from_json5(json.dumps(d))
@@ -75,7 +78,7 @@ def add_arguments(parser: Any, *, hub: bool = False) -> None:
     endpoint; everyone else connects to it."""
     g = parser.add_argument_group("zenoh")
     connect_default = "none" if hub else DEFAULT_ENDPOINT
-    listen_default = DEFAULT_ENDPOINT if hub else "none"
+    listen_default = DEFAULT_ENDPOINT if hub else f"{EPHEMERAL_ENDPOINT} (a free port)"
     g.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh json5 config file")
     g.add_argument(
         "--connect",
@@ -96,5 +99,7 @@ def config_from_args(args: Any, *, hub: bool = False) -> Any:
     connect, listen = args.connect, args.listen
     if args.zenoh_config is None:
         connect = connect if connect is not None else ([] if hub else [DEFAULT_ENDPOINT])
-        listen = listen if listen is not None else ([DEFAULT_ENDPOINT] if hub else [])
+        listen = (
+            listen if listen is not None else ([DEFAULT_ENDPOINT] if hub else [EPHEMERAL_ENDPOINT])
+        )
     return make_config(args.zenoh_config, connect=connect, listen=listen)

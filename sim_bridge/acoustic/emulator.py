@@ -1,0 +1,194 @@
+"""The acoustic emulator process: the water between the modems, on the mesh.
+
+Each robot's modem hands frames to ``asr/acoustic/tx/<id>``; the emulator places them
+with the robots' true positions (``asr/sim/<id>/truth``) in the channel model
+(``channel.py``) and, on each sim clock tick, hands out on ``asr/acoustic/rx/<id>``
+every frame whose reception has ended by then. Every frame at every receiver gets one
+outcome, counted per link and published on ``asr/acoustic/stats`` each sim second.
+
+Real time (and speed-up): between ticks the emulator runs on the wall at the sim's speed
+(the agents' ``TickClock``) and hands each frame out at its due time, not at the next
+tick; ``lateness`` keeps how late each went out.
+
+Lockstep: an agent's ClockAck says how many frames it has handed to its modem, so before
+a tick the emulator waits (up to ``wait_s``) for the frames it has not yet seen; after a
+tick it sends each robot an empty frame stamped with the tick's time, which says
+"everything due by now has been delivered", so the agent knows when it may read.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections import Counter, deque
+from typing import Any
+
+import numpy as np
+
+from firmware_py.clock import TickClock
+from protocol import messages as m
+from protocol import topics as T
+from protocol.scenario import Scenario
+from sim_bridge.acoustic.channel import AcousticChannel, Delivery
+from sim_bridge.acoustic.faults import from_fault
+
+log = logging.getLogger("asr.acoustic")
+
+
+class AcousticEmulator:
+    def __init__(
+        self, sc: Scenario, session: Any, channel: AcousticChannel, wait_s: float = 1.0
+    ) -> None:
+        self.sc, self.channel, self.wait_s = sc, channel, wait_s
+        self.ids = [r.id for r in sc.robots]
+        self._tx: deque[m.AcousticTx] = deque()
+        self._ticks: queue.SimpleQueue[m.Clock] = queue.SimpleQueue()
+        self._faults: deque[m.FaultCommand] = deque()
+        self.positions: dict[int, tuple[float, float, float]] = {
+            r.id: r.position_m for r in sc.robots
+        }
+        self.tx_seen = dict.fromkeys(self.ids, 0)
+        self.tx_acked = dict.fromkeys(self.ids, 0)
+        self.counters: Counter[str] = Counter()
+        self._last_t = 0.0
+        self.clock = TickClock()
+        self.t = 0.0
+        self.lateness: deque[float] = deque(maxlen=100_000)  # sim seconds, per delivery
+        sub = session.declare_subscriber
+        self._subs = [
+            sub(T.ACOUSTIC_TX.wildcard(), self._handler(T.ACOUSTIC_TX, self._on_tx)),
+            sub(T.TRUTH.wildcard(), self._handler(T.TRUTH, self._on_truth)),
+            sub(T.CLOCK.key(), self._handler(T.CLOCK, self._ticks.put)),
+            sub(T.CLOCK_ACK.wildcard(), self._handler(T.CLOCK_ACK, self._on_ack)),
+            sub(T.FAULTS.key(), self._handler(T.FAULTS, self._faults.append)),
+        ]
+        self._rx = {i: session.declare_publisher(T.ACOUSTIC_RX.key(i)) for i in self.ids}
+        self._stats = session.declare_publisher(T.ACOUSTIC_STATS.key())
+
+    # ---------------------------------------------------------------- mesh input
+    def _handler(self, topic: T.Topic, sink: Any) -> Any:
+        def take(sample: Any) -> None:
+            try:
+                sink(topic.decode(sample.payload.to_bytes()))
+            except T.MessageError:
+                self.counters[f"rejected_{topic.name}"] += 1
+
+        return take
+
+    def _on_tx(self, msg: m.AcousticTx) -> None:
+        if msg.src not in self.tx_seen:
+            self.counters["tx_unknown_robot"] += 1
+            return
+        self._tx.append(msg)
+        self.tx_seen[msg.src] += 1
+
+    def _on_truth(self, msg: m.Truth) -> None:
+        if msg.id in self.positions:
+            self.positions[msg.id] = msg.position_m
+
+    def _on_ack(self, msg: m.ClockAck) -> None:
+        if msg.id in self.tx_acked:
+            self.tx_acked[msg.id] = max(self.tx_acked[msg.id], msg.modem_frames)
+
+    # ---------------------------------------------------------------- one step
+    def advance(self, t: float, dt: float, lockstep: bool) -> None:
+        """Bring the channel to time t and hand out what has arrived by then."""
+        t = max(t, self._last_t)  # extrapolated time may run past the next tick's stamp
+        self.t = t
+        if lockstep:
+            self._wait_for_tx()
+        while self._faults:
+            fault = self._faults.popleft().fault
+            try:
+                self.channel.inject(from_fault(fault))
+                log.warning("fault injected: %s", fault)
+            except (TypeError, ValueError, AttributeError):
+                self.counters["fault_not_acoustic"] += 1
+        pending = sorted(self._tx, key=lambda x: (x.t, x.src))
+        self._tx.clear()
+        for tx in pending:
+            if tx.t > t:  # handed over for later (a clock a little ahead): keep it till then
+                self._tx.append(tx)
+        earliest = max(self.t - dt, self._last_t)  # the channel only moves forward in time
+        for tx in (x for x in pending if x.t <= t):
+            if tx.t < earliest:
+                self.counters["tx_late"] += 1
+            self.channel.set_positions(max(tx.t, earliest), self.positions)
+            self.channel.send(max(tx.t, earliest), tx.src, tx.frame)
+        self.channel.set_positions(self.t, self.positions)
+        self._last_t = self.t
+        for d in self.channel.deliveries(self.t):
+            self.lateness.append(self.t - d.t)
+            self._deliver(d)
+        if lockstep:
+            for i in self.ids:
+                self._rx[i].put(T.ACOUSTIC_RX.encode(m.AcousticRx(self.t, i, b"")))
+
+    def _deliver(self, d: Delivery) -> None:
+        self._rx[d.dst].put(T.ACOUSTIC_RX.encode(m.AcousticRx(d.t, d.dst, d.frame, d.snr_db)))
+
+    def _wait_for_tx(self) -> None:
+        deadline = time.monotonic() + self.wait_s
+        while any(self.tx_seen[i] < self.tx_acked[i] for i in self.ids):
+            if time.monotonic() >= deadline:
+                self.counters["lockstep_tx_timeouts"] += 1
+                return
+            time.sleep(0.0002)
+
+    def publish_stats(self) -> None:
+        self._stats.put(T.ACOUSTIC_STATS.encode(self.channel.acoustic_stats(self.t)))
+
+    # ---------------------------------------------------------------- the loop
+    def run(self, stop: threading.Event, duration_s: float) -> None:
+        next_stats = 1.0
+        wait = 0.1
+        clock = self.clock
+        while not stop.is_set() and self.t < duration_s - 1e-9:
+            try:
+                tick = self._ticks.get(timeout=wait)
+                # a repeat comes while the sim waits for the agents: nothing new to do
+                fresh = clock.on_tick(tick, time.monotonic())
+            except queue.Empty:
+                tick, fresh = None, False
+            if not clock.started:
+                continue
+            if clock.lockstep:
+                if fresh and tick is not None:
+                    self.advance(tick.t, tick.dt, lockstep=True)
+                wait = 0.1
+            else:
+                now = clock.now(time.monotonic())
+                self.advance(now, 0.0, lockstep=False)
+                # sleep until the next thing due in the water, on the wall
+                due = (self.channel.next_time() - now) / clock.speedup
+                wait = min(max(due, 0.0002), 0.02)
+            if self.t + 1e-9 >= next_stats:
+                next_stats += 1.0
+                self.publish_stats()
+
+    def lateness_ms(self) -> dict[str, float]:
+        late = np.asarray(self.lateness) * 1e3 if self.lateness else np.zeros(1)
+        return {
+            "median": float(np.median(late)),
+            "p99": float(np.percentile(late, 99)),
+            "max": float(late.max()),
+        }
+
+    def summary(self) -> str:
+        totals = self.channel.totals()
+        late = self.lateness_ms()
+        lines = [
+            f"acoustic: {self.channel.sent} frames sent by t={self.t:.1f} s; delivery lateness "
+            f"median {late['median']:.2f} ms, p99 {late['p99']:.2f} ms, max {late['max']:.2f} ms"
+        ]
+        lines += [f"  {k:<15} {v}" for k, v in sorted(totals.items())]
+        lines += [f"  {k:<15} {v}" for k, v in sorted(self.counters.items())]
+        return "\n".join(lines)
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+        for p in [*self._rx.values(), self._stats]:
+            p.undeclare()
