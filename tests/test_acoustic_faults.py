@@ -185,3 +185,24 @@ def test_no_faults_means_no_fault_effects():
     ch.receive(1e6)
     assert ch.totals() == {"delivered": 150}
     assert not any(ch.events.values())
+
+
+def test_every_acoustic_fault_kind_of_the_scenario_becomes_its_impairment():
+    from conftest import SCENARIOS
+
+    from protocol.scenario import ACOUSTIC_FAULTS, load_scenario
+    from sim_bridge.acoustic.faults import from_fault, impairments_from
+
+    sc = load_scenario(SCENARIOS / "paper-faults.toml")
+    imps = impairments_from(sc.faults)
+    acoustic = [f for f in sc.faults if isinstance(f, ACOUSTIC_FAULTS)]
+    assert {i.kind for i in imps} == {
+        "loss", "partition", "burst", "delay", "reorder", "duplicate", "corrupt"
+    }  # fmt: skip
+    assert len(imps) == len(acoustic)
+    for f, imp in zip(acoustic, imps, strict=True):
+        assert imp.at_s == f.at_s and imp.duration_s == f.duration_s
+    burst = next(i for i in imps if i.kind == "burst")
+    assert (burst.p_gb, burst.p_bg) == (0.05, 0.3)
+    with pytest.raises(ValueError, match="not an acoustic fault"):
+        from_fault(next(f for f in sc.faults if not isinstance(f, ACOUSTIC_FAULTS)))

@@ -11,6 +11,7 @@ import pytest
 from conftest import SCENARIOS
 
 from protocol.scenario import (
+    FAULT_KINDS,
     AcousticPartition,
     KillAgent,
     ScenarioError,
@@ -68,14 +69,23 @@ def test_optional_tables_parse():
     assert sc.acoustic.loss == 0.1
     assert sc.sensors.fix.rate_hz == 0.1 and sc.sensors.imu.rate_hz == 100.0  # default kept
     kinds = {f.__struct_config__.tag for f in sc.faults}
-    assert kinds == {
-        "kill_agent",
-        "restart_agent",
-        "acoustic_loss",
-        "acoustic_partition",
-        "can_loss",
-        "sensor_dropout",
-    }
+    assert (
+        kinds
+        == set(FAULT_KINDS)
+        == {
+            "kill_agent",
+            "restart_agent",
+            "acoustic_loss",
+            "acoustic_partition",
+            "acoustic_burst",
+            "acoustic_delay",
+            "acoustic_reorder",
+            "acoustic_duplicate",
+            "acoustic_corrupt",
+            "can_loss",
+            "sensor_dropout",
+        }
+    )
     part = next(f for f in sc.faults if isinstance(f, AcousticPartition))
     assert part.groups == [[1, 2, 3], [4, 5, 6]]
     assert isinstance(sc.faults[2], KillAgent) and sc.faults[2].robot == 5
@@ -246,6 +256,24 @@ BAD = [
         with_fault("acoustic_partition", "duration_s = 5.0\ngroups = [[1, 2]]"),
         "faults[0].groups",
         "two groups",
+    ),
+    (
+        "burst-probability",
+        with_fault("acoustic_burst", "duration_s = 5.0\np_gb = 2.0\np_bg = 0.5"),
+        "faults[0].p_gb",
+        "between 0 and 1",
+    ),
+    (
+        "delay-negative",
+        with_fault("acoustic_delay", "duration_s = 5.0\ndelay_s = -1.0"),
+        "faults[0].delay_s",
+        "zero or more",
+    ),
+    (
+        "corrupt-bits",
+        with_fault("acoustic_corrupt", "duration_s = 5.0\nrate = 0.1\nbits = 0"),
+        "faults[0].bits",
+        "at least 1",
     ),
     (
         "dropout-sensor",

@@ -3,12 +3,18 @@
 from protocol.scenario.errors import ScenarioError
 from protocol.scenario.loader import load_scenario, parse_scenario
 from protocol.scenario.schema import (
+    ACOUSTIC_FAULTS,
     FAULT_KINDS,
     MODEM_PROFILES,
     SENSOR_NAMES,
     Acoustic,
+    AcousticBurst,
+    AcousticCorrupt,
+    AcousticDelay,
+    AcousticDuplicate,
     AcousticLoss,
     AcousticPartition,
+    AcousticReorder,
     CanLoss,
     Fault,
     KillAgent,
@@ -27,12 +33,18 @@ from protocol.scenario.schema import (
 from protocol.scenario.signal_model import intensity, radius_for
 
 __all__ = [
+    "ACOUSTIC_FAULTS",
     "FAULT_KINDS",
     "MODEM_PROFILES",
     "SENSOR_NAMES",
     "Acoustic",
+    "AcousticBurst",
+    "AcousticCorrupt",
+    "AcousticDelay",
+    "AcousticDuplicate",
     "AcousticLoss",
     "AcousticPartition",
+    "AcousticReorder",
     "CanLoss",
     "Fault",
     "KillAgent",

@@ -208,8 +208,14 @@ def _check_faults(sc: Scenario) -> None:
             )
         if hasattr(f, "duration_s"):
             _positive(f"{key}.duration_s", f.duration_s)
-        if hasattr(f, "rate"):
-            _fraction(f"{key}.rate", f.rate)
+        for name in ("rate", "p_gb", "p_bg", "loss_good", "loss_bad"):
+            if hasattr(f, name):
+                _fraction(f"{key}.{name}", getattr(f, name))
+        for name in ("delay_s", "jitter_s"):
+            if hasattr(f, name):
+                _non_negative(f"{key}.{name}", getattr(f, name))
+        if getattr(f, "bits", 1) < 1:
+            raise ScenarioError(f"{key}.bits", "must be at least 1")
         robot = getattr(f, "robot", None)
         if robot is not None and robot not in ids:
             raise ScenarioError(f"{key}.robot", f"no robot has id {robot}")

@@ -157,6 +157,48 @@ class AcousticPartition(_Fault, tag="acoustic_partition"):
     groups: list[list[int]]
 
 
+class AcousticBurst(_Fault, tag="acoustic_burst"):
+    """Gilbert-Elliott burst loss: per link, good -> bad with p_gb, bad -> good with p_bg."""
+
+    duration_s: float
+    p_gb: float
+    p_bg: float
+    loss_good: float = 0.0
+    loss_bad: float = 1.0
+    robot: int | None = None
+
+
+class AcousticDelay(_Fault, tag="acoustic_delay"):
+    duration_s: float
+    delay_s: float
+    jitter_s: float = 0.0
+    robot: int | None = None
+
+
+class AcousticReorder(_Fault, tag="acoustic_reorder"):
+    """With probability ``rate`` a frame is held back up to ``delay_s``: later ones overtake."""
+
+    duration_s: float
+    rate: float
+    delay_s: float
+    robot: int | None = None
+
+
+class AcousticDuplicate(_Fault, tag="acoustic_duplicate"):
+    duration_s: float
+    rate: float
+    robot: int | None = None
+
+
+class AcousticCorrupt(_Fault, tag="acoustic_corrupt"):
+    """With probability ``rate``, ``bits`` random bits of a frame are flipped."""
+
+    duration_s: float
+    rate: float
+    bits: int = 1
+    robot: int | None = None
+
+
 class CanLoss(_Fault, tag="can_loss"):
     duration_s: float
     rate: float
@@ -169,7 +211,28 @@ class SensorDropout(_Fault, tag="sensor_dropout"):
     sensor: str
 
 
-Fault = KillAgent | RestartAgent | AcousticLoss | AcousticPartition | CanLoss | SensorDropout
+Fault = (
+    KillAgent
+    | RestartAgent
+    | AcousticLoss
+    | AcousticPartition
+    | AcousticBurst
+    | AcousticDelay
+    | AcousticReorder
+    | AcousticDuplicate
+    | AcousticCorrupt
+    | CanLoss
+    | SensorDropout
+)
+ACOUSTIC_FAULTS = (
+    AcousticLoss,
+    AcousticPartition,
+    AcousticBurst,
+    AcousticDelay,
+    AcousticReorder,
+    AcousticDuplicate,
+    AcousticCorrupt,
+)
 FAULT_KINDS = tuple(t.__struct_config__.tag for t in Fault.__args__)
 
 

@@ -104,8 +104,8 @@ class AcousticEmulator:
             try:
                 self.channel.inject(from_fault(fault))
                 log.warning("fault injected: %s", fault)
-            except (TypeError, ValueError, AttributeError):
-                self.counters["fault_not_acoustic"] += 1
+            except ValueError:
+                self.counters["fault_not_acoustic"] += 1  # the sim's to apply, not ours
         pending = sorted(self._tx, key=lambda x: (x.t, x.src))
         self._tx.clear()
         for tx in pending:

@@ -30,9 +30,20 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Literal
 
+import msgspec
 import numpy as np
 
-from protocol.scenario.schema import AcousticLoss, AcousticPartition, Fault
+from protocol.scenario.schema import (
+    ACOUSTIC_FAULTS,
+    AcousticBurst,
+    AcousticCorrupt,
+    AcousticDelay,
+    AcousticDuplicate,
+    AcousticLoss,
+    AcousticPartition,
+    AcousticReorder,
+    Fault,
+)
 
 Kind = Literal["loss", "burst", "partition", "delay", "reorder", "duplicate", "corrupt"]
 KINDS: tuple[str, ...] = ("loss", "burst", "partition", "delay", "reorder", "duplicate", "corrupt")
@@ -75,18 +86,32 @@ class Impairment:
         return self.robot is None or self.robot == src or self.robot == dst
 
 
-def from_fault(fault: AcousticLoss | AcousticPartition) -> Impairment:
-    """The impairment for a scenario (or FaultCommand) acoustic fault."""
-    if isinstance(fault, AcousticLoss):
-        return Impairment("loss", fault.at_s, fault.duration_s, robot=fault.robot, rate=fault.rate)
-    return Impairment(
-        "partition", fault.at_s, fault.duration_s, groups=tuple(tuple(g) for g in fault.groups)
-    )
+_KIND_OF: dict[type, Kind] = {
+    AcousticLoss: "loss",
+    AcousticPartition: "partition",
+    AcousticBurst: "burst",
+    AcousticDelay: "delay",
+    AcousticReorder: "reorder",
+    AcousticDuplicate: "duplicate",
+    AcousticCorrupt: "corrupt",
+}
+
+
+def from_fault(fault: Fault) -> Impairment:
+    """The impairment for a scenario (or FaultCommand) acoustic fault; ValueError for a
+    fault that is not the acoustic channel's."""
+    kind = _KIND_OF.get(type(fault))
+    if kind is None:
+        raise ValueError(f"{type(fault).__name__} is not an acoustic fault")
+    fields = msgspec.structs.asdict(fault)
+    if "groups" in fields:
+        fields["groups"] = tuple(tuple(g) for g in fields["groups"])
+    return Impairment(kind, **fields)
 
 
 def impairments_from(faults: Iterable[Fault]) -> list[Impairment]:
     """The acoustic faults of a scenario's [[faults]], as impairments; others are skipped."""
-    return [from_fault(f) for f in faults if isinstance(f, AcousticLoss | AcousticPartition)]
+    return [from_fault(f) for f in faults if isinstance(f, ACOUSTIC_FAULTS)]
 
 
 def flip_bits(frame: bytes, k: int, rng: np.random.Generator) -> bytes:
