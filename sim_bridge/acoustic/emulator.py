@@ -113,8 +113,8 @@ class AcousticEmulator:
                 self._tx.append(tx)
         earliest = max(self.t - dt, self._last_t)  # the channel only moves forward in time
         for tx in (x for x in pending if x.t <= t):
-            if tx.t < earliest:
-                self.counters["tx_late"] += 1
+            if lockstep and tx.t < earliest:
+                self.counters["tx_late"] += 1  # in real time a frame is simply sent on arrival
             self.channel.set_positions(max(tx.t, earliest), self.positions)
             self.channel.send(max(tx.t, earliest), tx.src, tx.frame)
         self.channel.set_positions(self.t, self.positions)
