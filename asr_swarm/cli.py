@@ -16,6 +16,8 @@ from collections.abc import Sequence
 COMMANDS: dict[str, tuple[str, str]] = {
     "validate": ("asr_swarm.validate", "check a scenario file and print its summary"),
     "sim": ("sim_bridge.sim_cli", "the sim bridge: the robots and the water on the mesh"),
+    "agent": ("firmware_py.agent_cli", "one robot's onboard agent"),
+    "acoustic": ("sim_bridge.acoustic.cli", "the acoustic-link emulator between the modems"),
     "study": ("sim_bridge.study.cli", "compare search methods in fast time over many runs"),
 }
 

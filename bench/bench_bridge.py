@@ -43,7 +43,9 @@ def main() -> None:
     print("|---|---:|---:|---:|---:|---:|")
     print(f"| real time, 6 robots | 20 | {wall:.1f} | {cpu:.2f} | {cpu / wall:.0%} | 1.0 |")
     wall, cpu = run(60.0, "max")
-    print(f"| unpaced, 6 robots | 60 | {wall:.1f} | {cpu:.2f} | {cpu / wall:.0%} | {60 / wall:.1f} |")
+    print(
+        f"| unpaced, 6 robots | 60 | {wall:.1f} | {cpu:.2f} | {cpu / wall:.0%} | {60 / wall:.1f} |"
+    )
     print("\n(wall time includes the process start, about 1 s)")
 
 

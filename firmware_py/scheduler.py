@@ -38,6 +38,7 @@ class Task:
     lateness: deque[float] = field(default_factory=lambda: deque(maxlen=WINDOW))
     worst_late: float = 0.0
     worst_run: float = 0.0
+    total_run: float = 0.0
 
     @property
     def period(self) -> float:
@@ -55,6 +56,8 @@ class Task:
             lateness_max_ms=self.worst_late * 1e3,
             overruns=self.overruns,
             slips=self.slips,
+            run_mean_ms=1e3 * self.total_run / self.runs if self.runs else 0.0,
+            run_max_ms=1e3 * self.worst_run,
         )
 
 
@@ -85,6 +88,7 @@ class Scheduler:
             task.run(now)
             took = self.wall() - t0
             task.worst_run = max(task.worst_run, took)
+            task.total_run += took
             if took > task.budget_s:
                 task.overruns += 1
             task.runs += 1

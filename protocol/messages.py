@@ -134,6 +134,8 @@ class LoopFigures(_Msg):
     lateness_max_ms: float
     overruns: int
     slips: int
+    run_mean_ms: float = 0.0  # wall time a run took: what the task costs the CPU
+    run_max_ms: float = 0.0
 
 
 class AgentStatus(_Msg):
@@ -142,6 +144,8 @@ class AgentStatus(_Msg):
     stage: int
     loops: dict[str, LoopFigures]
     counters: dict[str, int]
+    position_m: Vec3 = (0.0, 0.0, 0.0)  # the EKF's estimate, for the report's EKF error
+    position_sd_m: float = 0.0
 
 
 # Faults injected at run time: the same tables as the scenario's [[faults]].

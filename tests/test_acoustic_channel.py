@@ -13,7 +13,7 @@ from conftest import SCENARIOS
 from protocol.acoustic import Status, encode
 from protocol.acoustic.messages import Stage, StatusFlag
 from protocol.mission_key import default_key
-from protocol.scenario import load_scenario
+from protocol.scenario import ACOUSTIC_FAULTS, load_scenario
 from protocol.scenario.schema import Acoustic, World
 from sim_bridge.acoustic import (
     OUTCOMES,
@@ -373,7 +373,7 @@ def test_from_scenario_takes_profile_water_faults_and_start_positions():
     sc = load_scenario(SCENARIOS / "paper-faults.toml")
     ch = AcousticChannel.from_scenario(sc, seed=1)
     assert ch.profile.name == "micromodem-rate0" and ch.profile.loss == 0.1
-    assert len(ch.faults) == 2
+    assert len(ch.faults) == sum(isinstance(f, ACOUSTIC_FAULTS) for f in sc.faults) == 7
     assert ch.ids == [r.id for r in sc.robots]
     ch.send(0.0, ch.ids[0], frame(STATUS))
     drain(ch)

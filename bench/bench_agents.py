@@ -1,0 +1,107 @@
+"""Six agents, the sim bridge and the acoustic emulator in real time on this machine.
+
+Run as ``python -m bench.bench_agents [--seconds S]``: every process of a mission on the
+paper scenario (agents started with ``--autostart``, no ground station), for 60 s of real
+time. Prints, per task, the figures the agents report (rate, lateness p99 and max,
+overruns, slips, CPU time per run) and each robot's EKF position error against truth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import subprocess
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from protocol import messages as m
+from protocol import topics as T
+from protocol.zenoh_config import make_config
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _at(truth: list[m.Truth], times: np.ndarray, t: float) -> tuple[float, float, float]:
+    """The truth position nearest time t."""
+    return truth[int(np.argmin(np.abs(times - t)))].position_m
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(prog="python -m bench.bench_agents")
+    p.add_argument("--seconds", type=float, default=60.0)
+    args = p.parse_args(argv)
+    sc = str(ROOT / "scenarios" / "paper.toml")
+    ep = f"tcp/127.0.0.1:{_port()}"
+    cmd = [sys.executable, "-m", "asr_swarm"]
+    quiet = ["--log-level", "WARNING"]
+    procs = [subprocess.Popen([*cmd, "sim", "--scenario", sc, "--listen", ep, *quiet])]
+    emu = [*cmd, "acoustic", "--scenario", sc, "--connect", ep, *quiet]
+    procs.append(subprocess.Popen(emu, stdout=subprocess.DEVNULL))
+    for rid in range(1, 7):
+        agent = [*cmd, "agent", "--scenario", sc, "--id", str(rid), "--connect", ep]
+        procs.append(subprocess.Popen([*agent, "--gcs", "none", "--autostart", *quiet]))
+    session = zenoh.open(make_config(connect=[ep]))
+    status: dict[int, list[m.AgentStatus]] = defaultdict(list)
+    truth: dict[int, list[m.Truth]] = defaultdict(list)
+
+    def on_status(s: zenoh.Sample) -> None:
+        msg = T.AGENT_STATUS.decode(s.payload.to_bytes())
+        status[msg.id].append(msg)
+
+    def on_truth(s: zenoh.Sample) -> None:
+        msg = T.TRUTH.decode(s.payload.to_bytes())
+        truth[msg.id].append(msg)
+
+    session.declare_subscriber(T.AGENT_STATUS.wildcard(), on_status)
+    session.declare_subscriber(T.TRUTH.wildcard(), on_truth)
+    time.sleep(args.seconds)
+    for pr in procs:
+        pr.terminate()
+    for pr in procs:
+        pr.wait(timeout=20)
+    session.close()
+    last = {rid: s[-1] for rid, s in status.items() if s}
+    print(f"{len(last)} agents reporting after {args.seconds:.0f} s of real time\n")
+    print("| task | rate (Hz) | lateness p99 (ms), worst robot | max (ms) | overruns | slips "
+          "| CPU per run, mean (ms) | max (ms) |")  # fmt: skip
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for task in ("fast", "stage", "telemetry", "failsafe", "status"):
+        f = [s.loops[task] for s in last.values() if task in s.loops]
+        if not f:
+            continue
+        print(
+            f"| {task} | {np.median([x.rate_hz for x in f]):.1f} "
+            f"| {max(x.lateness_p99_ms for x in f):.2f} | {max(x.lateness_max_ms for x in f):.1f} "
+            f"| {sum(x.overruns for x in f)} | {sum(x.slips for x in f)} "
+            f"| {np.mean([x.run_mean_ms for x in f]):.2f} | {max(x.run_max_ms for x in f):.1f} |"
+        )
+    print("\n| robot | EKF position error RMS (m) | max (m) | samples |")
+    print("|---:|---:|---:|---:|")
+    for rid in sorted(status):
+        tr = truth[rid]
+        if not tr:
+            continue
+        tt = np.array([x.t for x in tr])
+        err = [
+            float(np.linalg.norm(np.subtract(s.position_m, _at(tr, tt, s.t))))
+            for s in status[rid]
+            if s.t > 5.0
+        ]
+        if err:
+            rms = float(np.sqrt(np.mean(np.square(err))))
+            print(f"| {rid} | {rms:.2f} | {max(err):.2f} | {len(err)} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,375 @@
+"""Thruster allocation: a wanted body wrench to the four water-jets' thrust and nozzle angles.
+
+Method. Each jet is treated as a free 3D force vector u_i = T_i d_i in the body frame:
+with nozzle yaw over +-180 degrees and pitch over +-90 every direction is reachable, and
+a pump pushing one way makes the direction unique (T_i = |u_i|, yaw = atan2(u_y, u_x),
+pitch = atan2(u_z, |u_xy|)). The wrench is linear in the twelve components,
+[F; tau] = B u, with B from ``protocol.vehicle.jet_positions``; the allocation is the
+minimum-norm u (least sum of squared thrusts, every jet weighted alike), and the wrench
+actually made is computed back with ``protocol.vehicle.wrench``.
+
+All six axes are allocated: force x, y, z and torque roll, pitch, yaw. Roll and pitch
+torque are usually asked as zero, which is not "don't care": the jets sit below the
+centre, so a horizontal force alone would pitch the sphere (about 4 degrees at full
+thrust against its righting moment); asking zero makes the jets cancel their own roll and
+pitch moment (about 10 % more thrust) and keeps the sphere level.
+
+Saturation, by priority. The wrench is served in three levels, each the minimum-norm
+solution for its own rows within the null space of the levels above (so it cannot undo
+them), scaled by the largest factor in [0, 1] that keeps every jet at or under
+``thrust_max`` on top of the levels before it:
+
+1. depth force and yaw torque (F_z, tau_z): holding depth and heading matter most;
+2. horizontal force (F_x, F_y);
+3. roll and pitch torque (the levelling).
+
+Each level keeps its own direction (a scaled horizontal force still points the same
+way), and a level is given up only after the ones above it are fully served. Without
+saturation the three add up to the exact minimum-norm solution of all six axes.
+
+Nozzles slew at a finite rate, so the allocation keeps them where they are when that
+costs nothing in the wrench, constraining a jet and letting the others make up the
+difference (an active set: each pass adds constraints and solves again):
+
+- idle: a jet asked for less than the CAN thrust resolution (``THRUST_EPS_N``) gets none
+  and keeps its angles, so a zero wrench gives zero thrust and the previous angles (if
+  that would leave more than dust of the wrench undone, the jets are solved again
+  without idling);
+- seam: the yaw servo does not wrap (from +170 to -170 degrees it turns 340 back through
+  zero), so a jet whose azimuth lies less than ``SEAM_HYSTERESIS_RAD`` past +-180 from
+  its side of the seam is held there, its force kept in the half-plane of that yaw; a
+  yaw limit under 180 degrees is the same constraint at the limit (there a hard one);
+- plumb: a jet whose horizontal part is under ``THRUST_EPS_N`` (pushing straight up or
+  down; the direction left is rounding noise) keeps its previous yaw, in that yaw's
+  half-plane;
+- a jet held in a half-plane that would need a negative thrust along it is held
+  vertical.
+
+The seam and plumb holds are preferences: if they leave the wrench out of reach (four
+nozzles held at 180 degrees have no sideways force) or make a jet saturate, the jet
+furthest from its wanted yaw is let go and the solve repeats, until only the yaw limit
+is left. Without a previous command the nozzles are taken to be at rest (yaw and pitch
+0), where the ESC holds them while disabled.
+
+Thrust bias at low horizontal load. A robot holding station, or diving, asks for small
+horizontal forces in wandering directions (estimate noise); followed as they come, every
+nozzle would keep slewing round. So the jets also push against each other, the two on
+the right (+y) pushing right and the two on the left pushing left (a set of forces in
+the null space of B, so the wrench is unchanged, and every nozzle 90 degrees from the
+seam): ``BIAS_MAX_FRACTION`` of thrust_max, at most ``BIAS_GAIN`` times the largest
+jet's share (none for no wrench), fading out as the largest horizontal share grows
+through ``BIAS_FADE_FRACTION`` of thrust_max. A nozzle then stays within
+asin(horizontal share / bias) of sideways, whichever way the small demand points: 20
+degrees at the smallest loads, 50 at a share of three quarters of the bias (0.3 N of
+horizontal force in all for the lab robot). This is the thrust biasing of
+dynamic-positioning ships with azimuth thrusters; it costs little: a bias across a
+vertical push adds only its square (1 % in a dive), and it is gone under a large
+horizontal one.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from protocol.thrusters import ThrusterSetpoint
+from protocol.vehicle import JET_AZIMUTH_RAD, JET_RADIUS_M, N_JETS, jet_positions, wrench
+
+Arr = NDArray[np.float64]
+
+SEAM_HYSTERESIS_RAD = math.radians(20.0)
+# A nozzle within this of straight ahead may reach the seam either way round at about the
+# same cost, and takes its jet's side of ``_SEAM_SIDE``.
+SEAM_FREE_CHOICE_RAD = math.radians(30.0)
+# Diagonal jets on opposite sides of the seam: pushing back (braking) the nozzles then
+# slew round in mirrored pairs whose side forces and torques cancel on the way, and,
+# once there, one side can turn a little towards +y and the other towards -y.
+_SEAM_SIDE = (1, -1, 1, -1)
+BIAS_GAIN = 3.0  # bias / largest jet share
+BIAS_MAX_FRACTION = 0.1
+BIAS_FADE_FRACTION = (0.1, 0.3)  # largest horizontal share where the bias fades out
+# The CAN thrust resolution (1 mN): a horizontal part below it has no direction worth
+# turning to, and the nozzle keeps its yaw.
+THRUST_EPS_N = 1e-3
+# The DBC set-point ranges and the 4-bit alive counter.
+_THRUST_RANGE_N = (0.0, 10.0)
+_YAW_RANGE_DEG = 180.0
+_PITCH_RANGE_DEG = 90.0
+_COUNTER_MODULO = 16
+
+# Jet modes: (kind, yaw of the half-plane or of the held vertical nozzle).
+_FREE, _PLANE, _VERTICAL, _IDLE = 0, 1, 2, 3
+Mode = tuple[int, float]
+_FREE_MODE: Mode = (_FREE, 0.0)
+# Wrench rows of the priority levels: (F_z, tau_z), (F_x, F_y), (tau_x, tau_y).
+_LEVELS = (np.array([2, 5]), np.array([0, 1]), np.array([3, 4]))
+_SINGULAR = 1e-9  # a singular value below this (absolute: B is O(0.1..1)) is a lost axis
+
+
+def _wrench_matrix() -> Arr:
+    """(6, 12) B with [F; tau] = B u for the stacked jet force vectors u."""
+    b = np.zeros((6, 3 * N_JETS))
+    for i, (x, y, z) in enumerate(jet_positions()):
+        b[:3, 3 * i : 3 * i + 3] = np.eye(3)
+        b[3:, 3 * i : 3 * i + 3] = [[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]  # r x
+    return b
+
+
+_B = _wrench_matrix()
+_B_LEVELS = tuple(_B[rows] for rows in _LEVELS)
+# Torque counted as the force at the jets' radius that makes it.
+_RESIDUAL_WEIGHT = np.array([1.0, 1.0, 1.0, *[1.0 / JET_RADIUS_M] * 3])
+# The bias pattern: the two jets on the right pushing right, the two on the left pushing
+# left; no net force or torque, and every nozzle 90 degrees from the seam and from rest.
+_BIAS = np.stack([np.zeros(N_JETS), np.sign(np.sin(JET_AZIMUTH_RAD)), np.zeros(N_JETS)], 1)
+
+
+@dataclass(frozen=True, eq=False)
+class JetCommand:
+    """Four jets' commands (index = thruster) and the wrench they make, body frame."""
+
+    thrust_n: Arr  # (4,) in [0, thrust_max]
+    yaw_rad: Arr  # (4,) nozzle yaw from body +x, within the yaw limit
+    pitch_rad: Arr  # (4,) nozzle pitch in [-pi/2, pi/2], positive pushes down (+z body)
+    saturated: bool  # thrust_max or the nozzle yaw limit kept the wanted wrench out of reach
+    achieved_force: Arr  # (3,) N, from protocol.vehicle.wrench
+    achieved_torque: Arr  # (3,) N m about the centre
+
+
+def _pinv(a: Arr) -> Arr:
+    """Pseudo-inverse with an absolute cut-off: numpy's relative one would invert the
+    round-off left in a null space that is really empty."""
+    u, s, vt = np.linalg.svd(a, full_matrices=False)
+    keep = s > _SINGULAR
+    return (vt[keep].T / s[keep]) @ u[:, keep].T
+
+
+@functools.lru_cache(maxsize=512)
+def _solver(modes: tuple[Mode, ...]) -> tuple[tuple[Arr, ...], Arr, Arr]:
+    """Linear maps for jets in these modes.
+
+    Per level, (12, 2) from that level's residual to the jets' force vectors, minimum-norm
+    within the null space of the levels above (so it leaves them alone); (12, 6) the
+    minimum-norm map of the whole wrench; (4, 3) the bias: its pattern projected on the
+    null space of all six rows, a set of forces that makes no wrench at all.
+    """
+    cols = []
+    for i, (kind, yaw) in enumerate(modes):
+        basis = {
+            _FREE: np.eye(3),
+            _PLANE: np.array([[math.cos(yaw), 0.0], [math.sin(yaw), 0.0], [0.0, 1.0]]),
+            _VERTICAL: np.array([[0.0], [0.0], [1.0]]),
+            _IDLE: np.zeros((3, 0)),
+        }[kind]
+        block = np.zeros((3 * N_JETS, basis.shape[1]))
+        block[3 * i : 3 * i + 3] = basis
+        cols.append(block)
+    n = np.hstack(cols)
+    bn = _B @ n
+    null = np.eye(n.shape[1])
+    levels = []
+    for rows in _LEVELS:
+        a = bn[rows] @ null
+        inv = _pinv(a)
+        levels.append(n @ inv)
+        null = null - inv @ a  # what is left free by this level and those above
+    whole = n @ _pinv(bn)
+    bias = (n @ null @ n.T @ _BIAS.ravel()).reshape(N_JETS, 3)
+    for m in (*levels, whole, bias):
+        m.flags.writeable = False
+    return tuple(levels), whole, bias
+
+
+def _room(base: Arr, step: Arr, thrust_max: float) -> float:
+    """Largest t in [0, 1] with every jet |base_i + t step_i| <= thrust_max ((4, 3) each)."""
+    # Four jets: plain floats cost a tenth of numpy's per-call overhead here.
+    t, cap2 = 1.0, thrust_max * thrust_max
+    for (ax, ay, az), (bx, by, bz) in zip(base.tolist(), step.tolist(), strict=True):
+        bb = bx * bx + by * by + bz * bz
+        if bb > 1e-18:
+            ab = ax * bx + ay * by + az * bz
+            aa = ax * ax + ay * ay + az * az
+            # Positive root of |b|^2 t^2 + 2 a.b t + |a|^2 - T^2 = 0 (|a| <= T: it exists).
+            t = min(t, (math.sqrt(max(ab * ab - bb * (aa - cap2), 0.0)) - ab) / bb)
+    return max(t, 0.0)
+
+
+def _side(jet: int, previous: float) -> int:
+    """The side of the seam (+-1) a nozzle at yaw ``previous`` is on, or will go to."""
+    if abs(previous) <= SEAM_FREE_CHOICE_RAD:
+        return _SEAM_SIDE[jet]
+    return 1 if previous > 0.0 else -1
+
+
+def _seam(yaw: float, jet: int, previous: float | None, limit: float) -> tuple[int, float]:
+    """(side, past): side 0 if the nozzle may take ``yaw``, else the side (+-1) of the yaw
+    limit to hold it at; past: how far ``yaw`` lies beyond that side's limit (rad).
+
+    Without a previous yaw the nearest limit; with one, its side's limit while ``yaw`` lies
+    less than the hysteresis past it (going round instead would swing the servo through
+    zero).
+    """
+    if previous is None:
+        side, band = (1 if yaw >= 0.0 else -1), 0.0
+    else:
+        side, band = _side(jet, previous), SEAM_HYSTERESIS_RAD
+    # Angle past this side's limit, counted on round through the seam.
+    past = side * (yaw if side * yaw >= 0.0 else yaw + side * 2.0 * math.pi) - limit
+    gap = math.pi - limit  # half the forbidden wedge about 180 degrees (0 at a 180 limit)
+    if past <= 0.0:
+        return 0, past
+    if past < gap + band:
+        return side, past
+    if past < 2.0 * gap:
+        return -side, past
+    return 0, past
+
+
+def _solve(
+    w: Arr, thrust_max: float, limit: float, prev_yaw: Arr, soft: list[bool], idle: bool
+) -> tuple[Arr, list[Mode], float, dict[int, float]]:
+    """Active-set priority solve. Returns the jets' force vectors (4, 3), their modes, the
+    least level scale, and {jet: angle from its wanted yaw} for the jets held by a
+    preference alone (seam hysteresis or plumb); ``soft[i]`` allows those for jet i,
+    ``idle`` allows idling."""
+    idle2 = THRUST_EPS_N**2 if idle else -1.0
+    modes = [_FREE_MODE] * N_JETS
+    held: dict[int, float] = {}
+    for _ in range(3 * N_JETS + 1):
+        levels, _, bias = _solver(tuple(modes))
+        u = np.zeros((N_JETS, 3))
+        scale = 1.0
+        for g, rows, b_rows in zip(levels, _LEVELS, _B_LEVELS, strict=True):
+            step = (g @ (w[rows] - b_rows @ u.ravel())).reshape(N_JETS, 3)
+            a = _room(u, step, thrust_max)
+            scale = min(scale, a)
+            u += a * step
+        squares = u * u
+        demand = math.sqrt(float(squares.sum(axis=1).max())) / thrust_max
+        sideways = math.sqrt(float((squares[:, 0] + squares[:, 1]).max())) / thrust_max
+        lo, hi = BIAS_FADE_FRACTION
+        fade = BIAS_MAX_FRACTION * max(0.0, (hi - sideways) / (hi - lo))
+        beta = thrust_max * min(BIAS_GAIN * demand, BIAS_MAX_FRACTION, fade)
+        if beta > 0.0:
+            u += _room(u, beta * bias, thrust_max) * beta * bias
+        new = list(modes)
+        for i, ((kind, plane_yaw), (ux, uy, uz)) in enumerate(zip(modes, u.tolist(), strict=True)):
+            if kind == _IDLE:
+                continue
+            total2 = ux * ux + uy * uy + uz * uz
+            if total2 < idle2:
+                new[i] = (_IDLE, 0.0)
+            elif kind == _PLANE:
+                if ux * math.cos(plane_yaw) + uy * math.sin(plane_yaw) < -1e-12:
+                    new[i] = (_VERTICAL, plane_yaw)
+            elif kind == _FREE:
+                horizontal = math.hypot(ux, uy)
+                if horizontal < THRUST_EPS_N and soft[i]:
+                    new[i], held[i] = (_PLANE, float(prev_yaw[i])), 0.0  # let go last
+                    continue
+                yaw = math.atan2(uy, ux)
+                prev = float(prev_yaw[i]) if soft[i] else None
+                side, past = _seam(yaw, i, prev, limit)
+                if side:
+                    new[i] = (_PLANE, side * limit)
+                    if prev is not None and _seam(yaw, i, None, limit)[0] != side:
+                        held[i] = past
+        if new == modes:
+            break
+        modes = new
+    return u, modes, scale, held
+
+
+def _reachable(w: Arr, modes: list[Mode]) -> bool:
+    """Whether jets in these modes can make the wrench (thrust aside), but for less than
+    the CAN thrust resolution: a sub-mN horizontal part held to a nozzle's plane leaves
+    dust like that, not worth a nozzle swinging round."""
+    whole = _solver(tuple(modes))[1]
+    miss = (_B @ (whole @ w) - w) * _RESIDUAL_WEIGHT
+    return float(miss @ miss) <= THRUST_EPS_N**2
+
+
+def allocate(
+    force_body: ArrayLike,
+    torque_body: ArrayLike,
+    *,
+    thrust_max: float,
+    yaw_limit_rad: float,
+    previous: JetCommand | None = None,
+) -> JetCommand:
+    """Jets' thrust and nozzle angles for a body wrench (N, N m about the centre).
+
+    ``previous`` (the last command; None: nozzles at rest) gives the angles an idle jet
+    keeps, the side of the yaw seam each nozzle is on and the yaw a plumb jet holds.
+    Raises ValueError on a non-finite wrench or a non-positive ``thrust_max``.
+    """
+    w = np.concatenate([np.asarray(force_body, float), np.asarray(torque_body, float)])
+    if w.shape != (6,) or not np.isfinite(w).all():
+        raise ValueError(f"force and torque must be finite 3-vectors, got {w!r}")
+    if not thrust_max > 0.0:
+        raise ValueError(f"thrust_max must be positive, got {thrust_max}")
+    limit = min(abs(float(yaw_limit_rad)), math.pi)
+    half_pi = math.pi / 2
+    # No previous command: the nozzles at rest, where the ESC holds them when disabled.
+    prev_yaw, prev_pitch = np.zeros(N_JETS), np.zeros(N_JETS)
+    if previous is not None:
+        prev_yaw = np.clip(previous.yaw_rad, -limit, limit)
+        prev_pitch = np.clip(previous.pitch_rad, -half_pi, half_pi)
+
+    soft, idle = [True] * N_JETS, True
+    while True:
+        u, modes, scale, held = _solve(w, thrust_max, limit, prev_yaw, soft, idle)
+        reachable = _reachable(w, modes)
+        if scale == 1.0 and reachable:
+            break
+        if idle and any(kind == _IDLE for kind, _ in modes):
+            idle = False  # the idle jets were needed after all
+        elif held:
+            soft[max(held, key=held.__getitem__)] = False
+        else:
+            break
+
+    thrust = np.minimum(np.linalg.norm(u, axis=1), thrust_max)
+    yaw = np.arctan2(u[:, 1], u[:, 0])
+    pitch = np.arctan2(u[:, 2], np.hypot(u[:, 0], u[:, 1]))
+    for i, (kind, mode_yaw) in enumerate(modes):
+        if kind == _IDLE:
+            thrust[i], yaw[i], pitch[i] = 0.0, prev_yaw[i], prev_pitch[i]
+        elif kind != _FREE:
+            yaw[i] = mode_yaw
+        elif abs(yaw[i]) >= math.pi:
+            yaw[i] = _side(i, float(prev_yaw[i])) * math.pi  # +-180 are one: stay this side
+
+    force, torque = wrench(thrust, yaw, pitch)
+    return JetCommand(
+        thrust_n=thrust,
+        yaw_rad=yaw,
+        pitch_rad=pitch,
+        saturated=scale < 1.0 or not reachable,
+        achieved_force=force,
+        achieved_torque=torque,
+    )
+
+
+def setpoints(cmd: JetCommand, counter: int, enable: bool) -> list[ThrusterSetpoint]:
+    """The four CAN set-point records (degrees, clipped into the DBC's ranges).
+
+    ``counter`` is the caller's running count, wrapped to the DBC's 4-bit alive counter.
+    """
+    return [
+        ThrusterSetpoint(
+            thruster=i,
+            thrust_n=float(np.clip(cmd.thrust_n[i], *_THRUST_RANGE_N)),
+            yaw_deg=float(np.clip(math.degrees(cmd.yaw_rad[i]), -_YAW_RANGE_DEG, _YAW_RANGE_DEG)),
+            pitch_deg=float(
+                np.clip(math.degrees(cmd.pitch_rad[i]), -_PITCH_RANGE_DEG, _PITCH_RANGE_DEG)
+            ),
+            counter=counter % _COUNTER_MODULO,
+            enable=bool(enable),
+        )
+        for i in range(N_JETS)
+    ]

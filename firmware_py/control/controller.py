@@ -1,0 +1,249 @@
+"""Position, depth and heading controller: the brain's goal and the EKF estimate to a body
+force and torque for the allocation.
+
+Translation, world frame (NED, z depth down), one loop for all three axes, so depth is
+held by the same loop as x and y and the speed limit bounds the 3D speed:
+
+- position -> velocity set-point: ArduPilot's square-root controller on the distance to
+  the goal (linear ``kp e`` near it, ``sqrt(2 a e)`` further out, so the robot brakes at
+  a deceleration it can make and does not overshoot), along the direction to the goal,
+  capped at the speed limit and never above the model's ``max_speed_m_s``;
+- velocity -> force: PI on the velocity error, scaled by the mass plus added mass, plus a
+  feed-forward of the drag at the set-point velocity, 1/2 rho Cd A |v_sp| v_sp, and of
+  the net buoyancy. The force is capped in norm at a fraction of what the jets can give,
+  so the allocation seldom saturates. Anti-windup: the integral runs only while the cap
+  does not bite and the velocity error is small (it trims steady errors, not transients,
+  which it would turn into overshoot), and is itself bounded. The force then goes
+  through a first-order low-pass (``force_filter_s``, 0.2 s: 11 degrees of lag at the
+  velocity loop's 1 rad/s) so that estimate noise does not keep the nozzles slewing.
+
+Heading: PD on yaw with the yaw rate from the gyro (the Euler rate from the body rates);
+the set-point points body +x along the horizontal direction to the goal while that is
+more than ``heading_hold_radius_m`` away and holds the last one inside it (and for a goal
+straight above or below). Near 180 degrees off it keeps turning the way it was, so noise
+cannot flip the torque, and every nozzle, tick by tick. Roll and pitch torque are asked as
+zero: the sphere rights itself, and the allocation then cancels the jets' own roll and
+pitch moment. The world force goes to the body frame with the full attitude (roll and
+pitch from the IMU).
+
+Gains are chosen from the plant. The translational mass M = m + C_a rho V is 12.2 kg for
+the lab robot and the force cap 3 N (of 4 N), so about 0.25 m/s^2 is available. The
+velocity loop gets a 1 rad/s bandwidth (K_v = M * 1 rad/s = 12 N per m/s: a 0.25 m/s
+error already asks for the cap), the integral a corner at 0.1 rad/s (well below, so it
+only trims steady errors: current, buoyancy, drag model), and the position loop 0.4 rad/s
+(the usual factor below the velocity loop) with a braking deceleration of 0.1 m/s^2, 40 %
+of what the cap gives, drag aside, so the loop always has room to correct. The yaw loop
+is a critically damped 1.5 rad/s on the rigid inertia (a sphere has no added inertia),
+slow against the nozzle slew, and its torque is capped at 30 % of the jets' yaw authority
+so turning never starves translation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from protocol.scenario import RobotModel
+from protocol.vehicle import JET_RADIUS_M, N_JETS, rotation
+
+Arr = NDArray[np.float64]
+Mode = Literal["track", "stop", "surface"]
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Loop shapes in physical terms; the controller scales them by the robot model."""
+
+    position_bandwidth_rad_s: float = 0.4  # P of the square-root controller
+    braking_accel_m_s2: float = 0.1  # its deceleration limit
+    velocity_bandwidth_rad_s: float = 1.0  # P of the velocity loop, times the mass
+    velocity_integral_rad_s: float = 0.1  # corner of the PI
+    integral_limit_n: float = 1.0  # the most the integral may add
+    integral_band_m_s: float = 0.05  # integrate only within this velocity error
+    force_fraction: float = 0.75  # force cap, of N_JETS * thrust_max
+    force_filter_s: float = 0.2  # low-pass on the force: estimate noise, not nozzle slewing
+    yaw_bandwidth_rad_s: float = 1.5
+    yaw_damping_ratio: float = 1.0
+    yaw_torque_fraction: float = 0.3  # torque cap, of N_JETS * thrust_max * jet radius
+    heading_hold_radius_m: float = 1.0
+    turn_hysteresis_rad: float = math.radians(30.0)  # keep turning one way near 180 off
+    rise_speed_m_s: float = 0.25  # return_to_surface
+
+
+def _sqrt_controller(error: float, kp: float, accel: float) -> float:
+    """Speed towards the set-point for a distance ``error`` >= 0 (ArduPilot's sqrt_controller)."""
+    linear = accel / (kp * kp)  # below this distance the P term alone
+    if error <= linear:
+        return kp * error
+    return math.sqrt(2.0 * accel * (error - linear / 2.0))
+
+
+def _wrap(angle: float) -> float:
+    return math.remainder(angle, 2.0 * math.pi)
+
+
+class Controller:
+    """Goal tracking, ``stop()`` and ``return_to_surface()`` for one robot.
+
+    ``stop()`` and ``return_to_surface()`` latch (as failsafes do) until ``reset()``,
+    which brings the controller back to tracking with no memory.
+    """
+
+    def __init__(
+        self,
+        model: RobotModel,
+        gains: Gains | None = None,
+        *,
+        water_density_kg_m3: float = 1025.0,
+    ) -> None:
+        self.model = model
+        self.gains = g = gains or Gains()
+        r = model.radius_m
+        volume = 4.0 / 3.0 * math.pi * r**3
+        self.mass_kg = model.mass_kg + model.added_mass_coefficient * water_density_kg_m3 * volume
+        self.drag_k = 0.5 * water_density_kg_m3 * model.drag_coefficient * math.pi * r * r
+        self._kv = self.mass_kg * g.velocity_bandwidth_rad_s
+        self._ki = self._kv * g.velocity_integral_rad_s
+        self._force_max = g.force_fraction * N_JETS * model.thrust_max_n
+        inertia = model.inertia_kg_m2
+        self._kp_yaw = inertia * g.yaw_bandwidth_rad_s**2
+        self._kd_yaw = 2.0 * g.yaw_damping_ratio * g.yaw_bandwidth_rad_s * inertia
+        self._torque_max = g.yaw_torque_fraction * N_JETS * model.thrust_max_n * JET_RADIUS_M
+        self.reset()
+
+    @property
+    def mode(self) -> Mode:
+        """ "track" (the goal), "stop" or "surface"."""
+        return self._mode
+
+    @property
+    def velocity_setpoint(self) -> Arr:
+        """The last world velocity set-point, m/s (a copy)."""
+        return self._v_sp.copy()
+
+    @property
+    def heading_setpoint(self) -> float | None:
+        """The yaw held or turned to, rad (None before the first update)."""
+        return self._heading
+
+    def reset(self) -> None:
+        """Back to tracking, integral and held heading cleared."""
+        self._mode: Mode = "track"
+        self._integral = np.zeros(3)
+        self._heading: float | None = None
+        self._yaw_error = 0.0
+        self._v_sp = np.zeros(3)
+        self._force: Arr | None = None  # filtered world force
+        self._surface_xy: Arr | None = None
+
+    def stop(self) -> None:
+        """Command zero force and torque from now on (until ``reset()``)."""
+        self._mode = "stop"
+        self._integral[:] = 0.0
+        self._v_sp[:] = 0.0
+        self._force = None
+
+    def return_to_surface(self) -> None:
+        """Rise at ``rise_speed_m_s`` (slowing over the last metre or so) until the sphere
+        touches the surface, holding x, y where the next update finds the robot."""
+        if self._mode != "surface":
+            self._mode = "surface"
+            self._surface_xy = None
+
+    def update(
+        self,
+        dt: float,
+        goal: ArrayLike,
+        speed_limit: float,
+        position: ArrayLike,
+        velocity: ArrayLike,
+        attitude: ArrayLike,
+        gyro: ArrayLike,
+    ) -> tuple[Arr, Arr]:
+        """Body force (N) and torque (N m) for one tick of ``dt`` s.
+
+        ``goal``, ``position`` and ``velocity`` are world (NED, m and m/s), ``attitude`` is
+        (roll, pitch, yaw) rad and ``gyro`` the body rates (p, q, r) rad/s. ``goal`` and
+        ``speed_limit`` are ignored outside tracking. A non-finite input raises ValueError
+        and leaves the state as it was.
+        """
+        goal, x, v = (np.asarray(a, dtype=np.float64) for a in (goal, position, velocity))
+        att, rates = np.asarray(attitude, dtype=np.float64), np.asarray(gyro, dtype=np.float64)
+        if not (dt > 0.0 and math.isfinite(dt + speed_limit)):
+            raise ValueError(
+                f"dt must be positive and finite, speed_limit finite: {dt}, {speed_limit}"
+            )
+        if not all(np.isfinite(a).all() and a.shape == (3,) for a in (goal, x, v, att, rates)):
+            raise ValueError("goal, position, velocity, attitude and gyro must be finite 3-vectors")
+        roll, pitch, yaw = (float(a) for a in att)
+        if self._heading is None:
+            self._heading = yaw
+        if self._mode == "stop":
+            return np.zeros(3), np.zeros(3)
+
+        g = self.gains
+        max_speed = self.model.max_speed_m_s
+        if self._mode == "surface":
+            if self._surface_xy is None:
+                self._surface_xy = x[:2].copy()
+            # Up to the centre one radius deep: touching the surface, nothing left to push.
+            depth = max(float(x[2]) - self.model.radius_m, 0.0)
+            rise = min(
+                _sqrt_controller(depth, g.position_bandwidth_rad_s, g.braking_accel_m_s2),
+                g.rise_speed_m_s,
+                max_speed,
+            )
+            drift = np.array([*(self._surface_xy - x[:2]), 0.0])
+            v_sp = self._towards(drift, math.sqrt(max_speed**2 - rise**2))
+            v_sp[2] = -rise
+        else:
+            error = goal - x
+            v_sp = self._towards(error, min(max(speed_limit, 0.0), max_speed))
+            if math.hypot(error[0], error[1]) > g.heading_hold_radius_m:
+                self._heading = math.atan2(error[1], error[0])
+        self._v_sp = v_sp
+
+        # Velocity PI with drag and buoyancy feed-forward, world frame.
+        e_v = v_sp - v
+        feed = self.drag_k * float(np.linalg.norm(v_sp)) * v_sp
+        feed[2] += self.model.net_buoyancy_n  # positive floats up: push down
+        force = self._kv * e_v + self._integral + feed
+        norm = float(np.linalg.norm(force))
+        if norm > self._force_max:
+            force *= self._force_max / norm
+        elif float(np.linalg.norm(e_v)) < g.integral_band_m_s:
+            self._integral += self._ki * dt * e_v
+            i_norm = float(np.linalg.norm(self._integral))
+            if i_norm > g.integral_limit_n:
+                self._integral *= g.integral_limit_n / i_norm
+        if self._force is None:
+            self._force = force
+        else:
+            self._force += (force - self._force) * (dt / (g.force_filter_s + dt))
+        force_body = rotation(roll, pitch, yaw).T @ self._force
+
+        # Heading PD; the Euler yaw rate from the body rates.
+        q, r = float(rates[1]), float(rates[2])
+        yaw_rate = (q * math.sin(roll) + r * math.cos(roll)) / max(math.cos(pitch), 1e-3)
+        # Near 180 degrees off, keep turning the way it already was: either way is as short,
+        # and letting noise pick flips the torque, and every nozzle, tick by tick.
+        err = _wrap(self._heading - yaw)
+        if abs(err) > math.pi - g.turn_hysteresis_rad and err * self._yaw_error < 0.0:
+            err -= math.copysign(2.0 * math.pi, err)
+        self._yaw_error = err
+        tau = self._kp_yaw * err - self._kd_yaw * yaw_rate
+        tau = min(max(tau, -self._torque_max), self._torque_max)
+        return force_body, np.array([0.0, 0.0, tau])
+
+    def _towards(self, error: Arr, speed_limit: float) -> Arr:
+        """Velocity set-point along ``error`` from the square-root controller, capped."""
+        dist = float(np.linalg.norm(error))
+        if dist == 0.0:
+            return np.zeros(3)
+        g = self.gains
+        speed = _sqrt_controller(dist, g.position_bandwidth_rad_s, g.braking_accel_m_s2)
+        return error * (min(speed, speed_limit) / dist)

@@ -1,0 +1,80 @@
+"""The agent's side of the Zenoh mesh: its sensors, the clock and its modem, buffered.
+
+Zenoh calls back on its own threads; each callback only decodes and appends to a deque
+(thread-safe for append/popleft), so the agent's loops read at their own pace. Frames
+that do not decode are counted, never raised. Only topics in ``AGENT_READABLE`` are
+subscribed: an agent never reads truth.
+"""
+
+from __future__ import annotations
+
+import queue
+from collections import Counter, deque
+from typing import Any
+
+from protocol import messages as m
+from protocol import topics as T
+
+SENSOR_TOPICS = (T.IMU, T.DEPTH, T.INTENSITY, T.SONAR, T.FIX)
+
+
+class Mesh:
+    def __init__(self, session: Any, robot_id: int) -> None:
+        self.session = session
+        self.id = robot_id
+        self.sensors: deque[m.Imu | m.Depth | m.Intensity | m.Sonar | m.Fix] = deque()
+        self.ticks: queue.SimpleQueue[m.Clock] = queue.SimpleQueue()
+        self.rx: deque[m.AcousticRx] = deque()
+        self.rejected: Counter[str] = Counter()
+        self.modem_frames = 0  # acoustic frames handed to the modem so far
+        self.rx_through = -1.0  # lockstep: the emulator has delivered everything up to here
+        subs = [(t, t.key(robot_id), self.sensors.append) for t in SENSOR_TOPICS]
+        subs += [
+            (T.CLOCK, T.CLOCK.key(), self.ticks.put),
+            (T.ACOUSTIC_RX, T.ACOUSTIC_RX.key(robot_id), self._on_rx),
+        ]
+        assert all(t in T.AGENT_READABLE for t, _, _ in subs)
+        self._subs = [
+            session.declare_subscriber(key, self._callback(topic, sink))
+            for topic, key, sink in subs
+        ]
+        pub = session.declare_publisher
+        self._tx = pub(T.ACOUSTIC_TX.key(robot_id))
+        self._ack = pub(T.CLOCK_ACK.key(robot_id))
+        self._status = pub(T.AGENT_STATUS.key(robot_id))
+
+    def _callback(self, topic: T.Topic, sink: Any) -> Any:
+        def take(sample: Any) -> None:
+            try:
+                sink(topic.decode(sample.payload.to_bytes()))
+            except T.MessageError:
+                self.rejected[topic.name] += 1
+
+        return take
+
+    def _on_rx(self, msg: m.AcousticRx) -> None:
+        if msg.frame:
+            self.rx.append(msg)
+        self.rx_through = max(self.rx_through, msg.t)  # an empty frame only marks the time
+
+    def take_rx(self) -> list[bytes]:
+        frames = []
+        while self.rx:
+            frames.append(self.rx.popleft().frame)
+        return frames
+
+    def send_frame(self, t: float, frame: bytes) -> None:
+        self._tx.put(T.ACOUSTIC_TX.encode(m.AcousticTx(t, self.id, frame)))
+        self.modem_frames += 1
+
+    def ack(self, tick: int, can_frames: int) -> None:
+        self._ack.put(T.CLOCK_ACK.encode(m.ClockAck(self.id, tick, can_frames, self.modem_frames)))
+
+    def publish_status(self, status: m.AgentStatus) -> None:
+        self._status.put(T.AGENT_STATUS.encode(status))
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+        for p in (self._tx, self._ack, self._status):
+            p.undeclare()
