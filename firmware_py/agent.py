@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import math
+import queue
 import threading
 import time
 from collections import Counter
@@ -144,16 +145,16 @@ class Agent:
         try:
             while not stop.is_set():
                 try:
-                    tick = self.mesh.ticks.get(timeout=0.1)
-                except Exception:  # queue.Empty: no tick yet, look at ``stop`` again
+                    arrived, tick = self.mesh.ticks.get(timeout=0.1)
+                except queue.Empty:  # no tick yet: look at ``stop`` again
                     continue
-                if not self.clock.on_tick(tick, time.monotonic()):
+                if not self.clock.on_tick(tick, arrived):
                     if self.clock.lockstep and tick.tick == self.clock.tick:
                         self.mesh.ack(self.clock.tick, self.can_frames)  # a repeat: re-ack
                     continue
                 now = self.clock.now(time.monotonic())
                 if not started:
-                    self.scheduler.start(now)
+                    self.scheduler.start(self.clock.t)  # the task grid sits on the ticks
                     started = True
                 self.scheduler.run_due(now)
                 if self.clock.lockstep:

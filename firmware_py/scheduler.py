@@ -5,7 +5,9 @@ whose next start has come, and keeps honest figures per task: the achieved rate,
 lateness (how long after its due time a run started: median, p99, max), overruns (a run
 that took longer than its budget) and slips (a run that started two or more periods
 late). Lateness is on the agent's clock (sim seconds, which in real time are wall
-seconds); run time is measured on the wall, because a budget is CPU the robot has.
+seconds). Run time is the task's own CPU time (the thread's), because a budget is CPU
+the robot has: on a sim host shared with other processes, their load shows up as
+lateness, not as this task overrunning.
 A slipped task is not run twice to catch up: its next start is re-based on now.
 """
 
@@ -62,9 +64,9 @@ class Task:
 
 
 class Scheduler:
-    def __init__(self, tasks: list[Task], wall: Callable[[], float] = time.perf_counter) -> None:
+    def __init__(self, tasks: list[Task], timer: Callable[[], float] = time.thread_time) -> None:
         self.tasks = tasks
-        self.wall = wall
+        self.timer = timer
 
     def start(self, now: float) -> None:
         for task in self.tasks:
@@ -77,16 +79,16 @@ class Scheduler:
         """Run every task that is due at ``now``; returns how many ran."""
         ran = 0
         for task in self.tasks:
-            if now + 1e-9 < task.next_due:
+            if now + 1e-6 < task.next_due:  # a microsecond: the grid is summed in floats
                 continue
             late = max(0.0, now - task.next_due)
             if late >= 2 * task.period:
                 task.slips += 1
             task.lateness.append(late)
             task.worst_late = max(task.worst_late, late)
-            t0 = self.wall()
+            t0 = self.timer()
             task.run(now)
-            took = self.wall() - t0
+            took = self.timer() - t0
             task.worst_run = max(task.worst_run, took)
             task.total_run += took
             if took > task.budget_s:

@@ -199,7 +199,7 @@ def encode(record: Record) -> can.Message:
                 f"{msg.name}.{name} = {value!r} is outside "
                 f"[{signal.minimum}, {signal.maximum}] {signal.unit or ''}".rstrip()
             )
-    data = msg.encode(values, strict=True)
+    data = msg.encode(values, strict=False)  # _valid above is cantools' strict check
     return can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False)
 
 

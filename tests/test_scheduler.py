@@ -47,7 +47,7 @@ def test_an_injected_slow_task_overruns_and_makes_the_others_late_and_slip():
 
     fast = Task("fast", 50.0, 0.005, lambda t: None)
     slow = Task("slow", 5.0, 0.02, slow_run)
-    s = Scheduler([fast, slow], wall=wall)
+    s = Scheduler([fast, slow], timer=wall)
     now = 0.0
     s.start(now)
     while now < 10.0:

@@ -9,6 +9,7 @@ subscribed: an agent never reads truth.
 from __future__ import annotations
 
 import queue
+import time
 from collections import Counter, deque
 from typing import Any
 
@@ -23,14 +24,15 @@ class Mesh:
         self.session = session
         self.id = robot_id
         self.sensors: deque[m.Imu | m.Depth | m.Intensity | m.Sonar | m.Fix] = deque()
-        self.ticks: queue.SimpleQueue[m.Clock] = queue.SimpleQueue()
+        # (wall time it arrived, tick): lateness then counts the time a tick waited here
+        self.ticks: queue.SimpleQueue[tuple[float, m.Clock]] = queue.SimpleQueue()
         self.rx: deque[m.AcousticRx] = deque()
         self.rejected: Counter[str] = Counter()
         self.modem_frames = 0  # acoustic frames handed to the modem so far
         self.rx_through = -1.0  # lockstep: the emulator has delivered everything up to here
         subs = [(t, t.key(robot_id), self.sensors.append) for t in SENSOR_TOPICS]
         subs += [
-            (T.CLOCK, T.CLOCK.key(), self.ticks.put),
+            (T.CLOCK, T.CLOCK.key(), lambda c: self.ticks.put((time.monotonic(), c))),
             (T.ACOUSTIC_RX, T.ACOUSTIC_RX.key(robot_id), self._on_rx),
         ]
         assert all(t in T.AGENT_READABLE for t, _, _ in subs)
