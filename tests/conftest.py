@@ -1,3 +1,4 @@
+import socket
 from pathlib import Path
 
 import pytest
@@ -9,3 +10,19 @@ SCENARIOS = ROOT / "scenarios"
 @pytest.fixture
 def paper_text() -> str:
     return (SCENARIOS / "paper.toml").read_text()
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    """A free port on 127.0.0.1 (TCP by default)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def small_scenario(robots: str, extra: str = "") -> str:
+    """The paper's world, signal and limits with these [[robots]] tables and one target."""
+    head = (SCENARIOS / "paper.toml").read_text().split("[[robots]]")[0]
+    return f"{head}{extra}\n{robots}\n[[targets]]\nposition_m = [42.0, 53.0, 10.0]\n"
+
+
+ONE_ROBOT = small_scenario("[[robots]]\nid = 1\nposition_m = [50.0, 50.0, 20.0]\n")

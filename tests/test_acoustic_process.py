@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import queue
-import socket
 import subprocess
 import sys
 import time
 
 import pytest
 import zenoh
-from conftest import SCENARIOS
+from conftest import free_port, small_scenario
 
 from protocol import messages as m
 from protocol import topics as T
@@ -21,30 +20,11 @@ from protocol.zenoh_config import make_config
 from sim_bridge.acoustic.profiles import profile_for
 from sim_bridge.water import sound_speed_mackenzie
 
-TWO = (
-    (SCENARIOS / "paper.toml").read_text().split("[[robots]]")[0]
-    + """
-[acoustic]
-profile = "micromodem-rate0"
-
-[[robots]]
-id = 1
-position_m = [10.0, 50.0, 20.0]
-
-[[robots]]
-id = 2
-position_m = [90.0, 50.0, 20.0]
-
-[[targets]]
-position_m = [42.0, 53.0, 10.0]
-"""
+TWO = small_scenario(
+    "[[robots]]\nid = 1\nposition_m = [10.0, 50.0, 20.0]\n\n"
+    "[[robots]]\nid = 2\nposition_m = [90.0, 50.0, 20.0]\n",
+    extra='\n[acoustic]\nprofile = "micromodem-rate0"\n',
 )
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture

@@ -11,31 +11,13 @@ import time
 import numpy as np
 import pytest
 import zenoh
-from conftest import SCENARIOS
+from conftest import ONE_ROBOT, free_port
 
 from protocol import mavlink as mp
 from protocol import topics as T
 from protocol.mavlink_link import open_link, send_command
 from protocol.mission_key import write_key
 from protocol.zenoh_config import make_config
-
-ONE_ROBOT = (
-    (SCENARIOS / "paper.toml").read_text().split("[[robots]]")[0]
-    + """
-[[robots]]
-id = 1
-position_m = [50.0, 50.0, 20.0]
-
-[[targets]]
-position_m = [42.0, 53.0, 10.0]
-"""
-)
-
-
-def free_port(kind=socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Procs:

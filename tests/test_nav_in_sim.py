@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from conftest import SCENARIOS
+from conftest import small_scenario
 
 from firmware_py.control.allocation import allocate
 from firmware_py.control.controller import Controller
@@ -17,17 +17,7 @@ from protocol.scenario import parse_scenario
 from sim_bridge.physics import Physics
 from sim_bridge.sensors import SensorSuite
 
-ONE = (
-    (SCENARIOS / "paper.toml").read_text().split("[[robots]]")[0]
-    + """
-[[robots]]
-id = 1
-position_m = [30.0, 30.0, 20.0]
-
-[[targets]]
-position_m = [42.0, 53.0, 10.0]
-"""
-)
+ONE = small_scenario("[[robots]]\nid = 1\nposition_m = [30.0, 30.0, 20.0]\n")
 GOALS = [(50.0, 35.0, 30.0), (45.0, 55.0, 15.0), (30.0, 40.0, 25.0)]
 
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -14,30 +13,12 @@ import time
 
 import numpy as np
 import pytest
-from conftest import SCENARIOS
+from conftest import ONE_ROBOT, SCENARIOS, free_port
 
 from protocol import messages as m
 from protocol import thrusters
 from protocol import topics as T
 from protocol.zenoh_config import make_config
-
-ONE_ROBOT = (
-    (SCENARIOS / "paper.toml").read_text().split("[[robots]]")[0]
-    + """
-[[robots]]
-id = 1
-position_m = [50.0, 50.0, 20.0]
-
-[[targets]]
-position_m = [42.0, 53.0, 10.0]
-"""
-)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def start_sim(scenario, endpoint, *flags):
