@@ -4,6 +4,7 @@
 |-----------|--------|--------|-------------------------------------------------------------|
 | fast      | 50 Hz  | 5 ms   | sensors -> EKF -> controller -> allocation -> CAN; ESC status |
 | stage     | 5 Hz   | 20 ms  | the search brain (firmware_py.search), unchanged            |
+| modem     | 10 Hz  | 2 ms   | frames to and from the acoustic emulator, checked and counted |
 | telemetry | 10 Hz  | 5 ms   | MAVLink out, commands in                                    |
 | failsafe  | 10 Hz  | 2 ms   | the failsafe rules                                          |
 | status    | 1 Hz   | 5 ms   | loop figures and counters on the mesh                       |
@@ -42,7 +43,7 @@ from firmware_py.search import BrainConfig, BrainInput, TargetFlag, make_brain
 from protocol import mavlink as mp
 from protocol import messages as m
 from protocol import thrusters
-from protocol.acoustic import Stage, StatusFlag
+from protocol.acoustic import FrameError, Stage, StatusFlag, decode
 from protocol.thrusters import CanFrameError, EscFault, EscHeartbeat, EscStatus
 
 log = logging.getLogger("asr.agent")
@@ -108,6 +109,7 @@ class Agent:
             [
                 Task("fast", 50.0, 0.005, self._fast),
                 Task("stage", 5.0, 0.020, self._stage),
+                Task("modem", 10.0, 0.002, self._modem),
                 Task("telemetry", 10.0, 0.005, self._telemetry),
                 Task("failsafe", 10.0, 0.002, self._check_failsafes),
                 Task("status", 1.0, 0.005, self._publish_status),
@@ -128,6 +130,9 @@ class Agent:
         self.counter = 0
         self.can_frames = 0
         self.counters: Counter[str] = Counter()
+        self.modem_rejects: Counter[str] = Counter()
+        self.inbox: list[bytes] = []  # received frames that decode, for the next stage run
+        self.outbox: list[bytes] = []  # the brain's frames, for the next modem run
         self.jet_faults = [EscFault(0)] * thrusters.NUM_THRUSTERS
         self._texts: list[mp.StatusText] = []
         self._n_events = 0
@@ -298,16 +303,31 @@ class Agent:
                 intensity=self.intensity,
                 sonar=sonar.ranges_m if sonar else None,
                 sonar_max_m=sonar.max_range_m if sonar else 10.0,
-                frames=tuple(self.mesh.take_rx()),
+                frames=tuple(self.inbox),
             )
         )
         self.intensity = None  # a reading is used once
         self.sonar = None
         self.goal = np.asarray(out.goal, dtype=np.float64)
         self.speed = min(self.speed, out.speed_m_s)
-        for frame in out.frames:
-            self.mesh.send_frame(t, frame)
+        self.inbox.clear()
+        self.outbox.extend(out.frames)
         self._report_events()
+
+    # ------------------------------------------------------------------ modem
+    def _modem(self, t: float) -> None:
+        """Hand the brain's frames to the modem; take what it received, keeping only
+        frames that decode with the mission key (rejects counted by reason)."""
+        for frame in self.outbox:
+            self.mesh.send_frame(t, frame)
+        self.outbox.clear()
+        for frame in self.mesh.take_rx():
+            try:
+                decode(frame, self.cfg.key)
+            except FrameError as exc:
+                self.modem_rejects[str(exc.reason)] += 1
+                continue
+            self.inbox.append(frame)
 
     def _report_events(self) -> None:
         for ev in self.brain.events[self._n_events :]:
@@ -447,7 +467,7 @@ class Agent:
         counters["ekf_late_dropped"] = self.ekf.late_dropped
         counters["can_frames_sent"] = self.can_frames
         counters["modem_frames_sent"] = self.mesh.modem_frames
-        counters.update({f"modem_rejected_{k}": v for k, v in self.brain.counters.rejects.items()})
+        counters.update({f"modem_rejected_{k}": v for k, v in self.modem_rejects.items()})
         counters.update({f"failsafe_{k}": v for k, v in self.failsafes.counts().items()})
         if self.mav:
             counters.update({f"mavlink_{k}": v for k, v in self.mav.commands.items()})
