@@ -15,6 +15,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import can
 import numpy as np
@@ -52,7 +53,7 @@ class BridgeOptions:
 
 class SimBridge:
     def __init__(
-        self, sc: Scenario, session: object, buses: dict[int, can.BusABC], opts: BridgeOptions
+        self, sc: Scenario, session: Any, buses: dict[int, can.BusABC], opts: BridgeOptions
     ) -> None:
         self.sc, self.session, self.buses, self.opts = sc, session, buses, opts
         self.physics = Physics(sc, opts.physics_hz)
@@ -76,21 +77,21 @@ class SimBridge:
             (f for f in sc.faults if isinstance(f, SensorDropout | CanLoss)), key=lambda f: f.at_s
         )
         self._next_truth = 0.0
-        pub = session.declare_publisher  # type: ignore[attr-defined]
+        pub = session.declare_publisher
         self._pubs = {
             (t.name, i): pub(t.key(i)) for t in (*_TOPIC_OF.values(), T.TRUTH) for i in self.ids
         }
         self._clock_pub = pub(T.CLOCK.key())
-        sub = session.declare_subscriber  # type: ignore[attr-defined]
+        sub = session.declare_subscriber
         self._subs = [
             sub(T.CLOCK_ACK.wildcard(), lambda s: self._take(T.CLOCK_ACK, s, self._acks)),
             sub(T.FAULTS.key(), lambda s: self._take(T.FAULTS, s, self._faults)),
         ]
 
     # ----------------------------------------------------------------- mesh input
-    def _take(self, topic: T.Topic, sample: object, into: deque) -> None:
+    def _take(self, topic: T.Topic, sample: Any, into: deque) -> None:
         try:
-            into.append(topic.decode(sample.payload.to_bytes()))  # type: ignore[attr-defined]
+            into.append(topic.decode(sample.payload.to_bytes()))
         except T.MessageError:
             self.rejected += 1  # a bad frame off the mesh is counted, never raised
 

@@ -19,7 +19,9 @@ after a deadline are ignored, and LOCKED ends an alliance whoever sent it.
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -90,7 +92,12 @@ class Counters:
 
 
 class Brain:
-    def __init__(self, config: BrainConfig, cruise_factory, capture_factory) -> None:  # noqa: ANN001
+    def __init__(
+        self,
+        config: BrainConfig,
+        cruise_factory: Callable[[Brain], Any],
+        capture_factory: Callable[[Brain], Capture],
+    ) -> None:
         self.cfg = config
         self.id = config.robot_id
         self.prm = config.params

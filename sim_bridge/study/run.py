@@ -149,7 +149,9 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
         method=method,
         seed=seed,
         success=success,
-        time_to_all_locked_s=max(locked_at) if success else sc.limits.max_time_s,  # type: ignore[type-var]
+        time_to_all_locked_s=max(t for t in locked_at if t is not None)
+        if success
+        else sc.limits.max_time_s,
         locked_at_s=locked_at,
         capture_iterations=iterations,
         evaluations=evaluations,
