@@ -106,71 +106,72 @@ def wait_for(link, kind: str, timeout: float, pred=lambda m: True):
     return None
 
 
-def test_commands_signed_accepted_unsigned_refused(tmp_path, procs):
-    sc = tmp_path / "one.toml"
-    sc.write_text(ONE_ROBOT)
-    keyfile = tmp_path / "mission.key"
-    key = write_key(keyfile)
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    port = free_port(socket.SOCK_DGRAM)
-    procs.start("sim", "--scenario", str(sc), "--listen", ep, "--duration", "60")
-    signed = gcs_link(port, key)
-    try:
-        procs.start("agent", "--scenario", str(sc), "--id", "1", "--connect", ep,
-                    "--gcs", f"udpout:127.0.0.1:{port}", "--key", str(keyfile))  # fmt: skip
-        hb = wait_for(signed, "HEARTBEAT", 30, lambda m: m.get_srcSystem() == 1)
-        assert hb is not None and hb.trusted
-        assert hb.msg.type == mp.MAV_TYPE
-        arm = mp.mav.MAV_CMD_COMPONENT_ARM_DISARM
-        # unsigned: sent through a keyless link on the same port
-        signed.conn.mav.signing.sign_outgoing = False
-        send_command(signed, 1, arm, 1.0)
-        ack = wait_for(signed, "COMMAND_ACK", 10, lambda m: m.command == arm)
-        assert ack is not None and ack.msg.result == mp.mav.MAV_RESULT_DENIED
-        hb = wait_for(signed, "HEARTBEAT", 5, lambda m: m.get_srcSystem() == 1)
-        assert not mp.is_armed(hb.msg)
-        signed.conn.mav.signing.sign_outgoing = True
-        send_command(signed, 1, arm, 1.0)
-        ack = wait_for(signed, "COMMAND_ACK", 10, lambda m: m.command == arm)
-        assert ack is not None and ack.msg.result == mp.mav.MAV_RESULT_ACCEPTED
-        hb = wait_for(signed, "HEARTBEAT", 5, lambda m: m.get_srcSystem() == 1 and mp.is_armed(m))
-        assert hb is not None
-        # signed with another key: refused too
-        signed.conn.mav.signing.secret_key = bytes(32)
-        send_command(signed, 1, arm, 0.0)
-        ack = wait_for(signed, "COMMAND_ACK", 10, lambda m: m.command == arm)
-        assert ack is not None and ack.msg.result == mp.mav.MAV_RESULT_DENIED
-        hb = wait_for(signed, "HEARTBEAT", 5, lambda m: m.get_srcSystem() == 1)
-        assert mp.is_armed(hb.msg)  # the disarm was not executed
-    finally:
-        signed.close()
+@pytest.fixture
+def robot_and_gcs(tmp_path, procs):
+    """Start the sim and robot 1's agent with a mission key; returns a function that
+    starts them (with extra agent flags) and gives the ground station's signed link."""
+    links = []
 
-
-def test_ground_station_loss_failsafe_fires_at_five_seconds(tmp_path, procs):
-    sc = tmp_path / "one.toml"
-    sc.write_text(ONE_ROBOT)
-    keyfile = tmp_path / "mission.key"
-    key = write_key(keyfile)
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    port = free_port(socket.SOCK_DGRAM)
-    procs.start("sim", "--scenario", str(sc), "--listen", ep, "--duration", "120")
-    gcs = gcs_link(port, key)
-    try:
+    def start(*agent_flags: str):
+        sc = tmp_path / "one.toml"
+        sc.write_text(ONE_ROBOT)
+        keyfile = tmp_path / "mission.key"
+        key = write_key(keyfile)
+        ep = f"tcp/127.0.0.1:{free_port()}"
+        port = free_port(socket.SOCK_DGRAM)
+        procs.start("sim", "--scenario", str(sc), "--listen", ep, "--duration", "120")
+        link = gcs_link(port, key)
+        links.append(link)
         procs.start("agent", "--scenario", str(sc), "--id", "1", "--connect", ep,
                     "--gcs", f"udpout:127.0.0.1:{port}", "--key", str(keyfile),
-                    "--autostart")  # fmt: skip
-        assert wait_for(gcs, "HEARTBEAT", 30, lambda m: m.get_srcSystem() == 1)
-        for i in range(4):  # the ground station is heard for a while
-            if i:
-                time.sleep(0.5)
-            gcs.mav.heartbeat_send(mp.mav.MAV_TYPE_GCS, mp.mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        last = time.monotonic()
-        text = wait_for(gcs, "STATUSTEXT", 15, lambda m: "gcs_lost" in m.text)
-        assert text is not None
-        took = time.monotonic() - last
-        # 5 s of sim time at 1x, plus up to a 10 Hz task period each to hear the heartbeat,
-        # to judge the rule and to send the text
-        assert 4.9 <= took <= 5.6, took
-        assert "failsafe" in text.msg.text
-    finally:
-        gcs.close()
+                    *agent_flags)  # fmt: skip
+        return link
+
+    yield start
+    for link in links:
+        link.close()
+
+
+def test_commands_signed_accepted_unsigned_refused(robot_and_gcs):
+    signed = robot_and_gcs()
+    hb = wait_for(signed, "HEARTBEAT", 30, lambda m: m.get_srcSystem() == 1)
+    assert hb is not None and hb.trusted
+    assert hb.msg.type == mp.MAV_TYPE
+    arm = mp.mav.MAV_CMD_COMPONENT_ARM_DISARM
+    # unsigned: sent through a keyless link on the same port
+    signed.conn.mav.signing.sign_outgoing = False
+    send_command(signed, 1, arm, 1.0)
+    ack = wait_for(signed, "COMMAND_ACK", 10, lambda m: m.command == arm)
+    assert ack is not None and ack.msg.result == mp.mav.MAV_RESULT_DENIED
+    hb = wait_for(signed, "HEARTBEAT", 5, lambda m: m.get_srcSystem() == 1)
+    assert not mp.is_armed(hb.msg)
+    signed.conn.mav.signing.sign_outgoing = True
+    send_command(signed, 1, arm, 1.0)
+    ack = wait_for(signed, "COMMAND_ACK", 10, lambda m: m.command == arm)
+    assert ack is not None and ack.msg.result == mp.mav.MAV_RESULT_ACCEPTED
+    hb = wait_for(signed, "HEARTBEAT", 5, lambda m: m.get_srcSystem() == 1 and mp.is_armed(m))
+    assert hb is not None
+    # signed with another key: refused too
+    signed.conn.mav.signing.secret_key = bytes(32)
+    send_command(signed, 1, arm, 0.0)
+    ack = wait_for(signed, "COMMAND_ACK", 10, lambda m: m.command == arm)
+    assert ack is not None and ack.msg.result == mp.mav.MAV_RESULT_DENIED
+    hb = wait_for(signed, "HEARTBEAT", 5, lambda m: m.get_srcSystem() == 1)
+    assert mp.is_armed(hb.msg)  # the disarm was not executed
+
+
+def test_ground_station_loss_failsafe_fires_at_five_seconds(robot_and_gcs):
+    gcs = robot_and_gcs("--autostart")
+    assert wait_for(gcs, "HEARTBEAT", 30, lambda m: m.get_srcSystem() == 1)
+    for i in range(4):  # the ground station is heard for a while
+        if i:
+            time.sleep(0.5)
+        gcs.mav.heartbeat_send(mp.mav.MAV_TYPE_GCS, mp.mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    last = time.monotonic()
+    text = wait_for(gcs, "STATUSTEXT", 15, lambda m: "gcs_lost" in m.text)
+    assert text is not None
+    took = time.monotonic() - last
+    # 5 s of sim time at 1x, plus up to a 10 Hz task period each to hear the heartbeat,
+    # to judge the rule and to send the text
+    assert 4.9 <= took <= 5.6, took
+    assert "failsafe" in text.msg.text
