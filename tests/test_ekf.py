@@ -288,3 +288,20 @@ def test_health_reports_time_unhealthy_and_rejections_in_a_row(warm):
         health.update(t + k, ekf)
     assert health.reason == "fix rejected 3 in a row"
     assert health.last_healthy_t == t + 1 and health.unhealthy_for_s(t + 4.5) == 2.5
+
+
+def test_a_filter_walked_off_resets_to_the_fixes_instead_of_refusing_them_for_ever():
+    from firmware_py.estimation.ekf import RESET_AFTER, NavEkf
+    from protocol.messages import Fix, Imu
+
+    # overconfident and 30 m wrong: what a knock or a long outage can leave behind
+    ekf = NavEkf((30.0, 0.0, 10.0), 0.0, sigma_position_m=0.5)
+    t = 0.0
+    for k in range(int(30 / 0.01)):
+        t = k * 0.01
+        ekf.predict(Imu(t, (0.0, 0.0, -9.80665), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+        if k % 500 == 250:  # a fix every 5 s, at the truth (0, 0, 10)
+            ekf.update_fix(Fix(t, t, (0.0, 0.0, 10.0), 0.5))
+    assert ekf.rejected["fix"] >= RESET_AFTER["fix"]
+    assert ekf.resets["fix"] >= 1
+    assert np.linalg.norm(ekf.position - (0.0, 0.0, 10.0)) < 1.5

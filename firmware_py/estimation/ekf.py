@@ -54,6 +54,10 @@ GRAVITY_M_S2 = 9.80665
 N_STATE = 11
 POS, VEL, YAW, ACC_BIAS, GYRO_BIAS = slice(0, 3), slice(3, 6), 6, slice(7, 10), 10
 SENSORS = ("yaw", "depth", "fix")
+# After this many rejections in a row the filter, not the sensor, is presumed wrong (a
+# knock or a long outage walked it off): its covariance on the measured states is widened
+# to the innovation and the measurement taken, as PX4's EKF resets to a measurement.
+RESET_AFTER = {"depth": 20, "fix": 3}
 _EYE = np.eye(N_STATE)
 # where the IMU noise enters Q: p-p, v-v, p-v, v-p (per axis), yaw-yaw
 _Q_ROWS = np.array([0, 1, 2, 3, 4, 5, 0, 1, 2, 3, 4, 5, YAW])
@@ -242,6 +246,7 @@ class NavEkf:
         self.invalid: dict[str, int] = dict.fromkeys(("imu", "depth", "fix"), 0)
         self.late_dropped = 0  # measured before the oldest stored state
         self.restarts = 0  # of the time base, after an IMU gap or clock jump
+        self.resets: dict[str, int] = dict.fromkeys(RESET_AFTER, 0)  # reset to a measurement
 
     # -- the estimate ------------------------------------------------------------------
 
@@ -390,10 +395,29 @@ class NavEkf:
             self._kf.x, self._kf.P = x0, P0
             self.rejected[s] += 1
             self.rejected_in_a_row[s] += 1
-            return False
+            if self.rejected_in_a_row[s] < RESET_AFTER.get(s, math.inf) or not math.isfinite(d2):
+                return False
+            # the streak stands, so the health check still sees it until a normal accept
+            self._reset_to(upd)
+            self.accepted[s] += 1
+            return True
         self.accepted[s] += 1
         self.rejected_in_a_row[s] = 0
         return True
+
+    def _reset_to(self, upd: _Update) -> None:
+        """Widen the position and velocity covariance on the measured axes to the
+        innovation, then take the measurement (it now passes, being expected)."""
+        H = _H[upd.sensor]
+        axes = np.flatnonzero(H[:, POS].any(axis=0))
+        innovation = upd.z - H @ self._kf.x
+        P = self._kf.P.copy()
+        for a in axes:
+            P[a, a] += float(np.max(innovation**2)) + float(np.max(np.diag(upd.R)))
+            P[3 + a, 3 + a] += self._sigma_v2
+        self._kf.P = P
+        self._apply(upd)
+        self.resets[upd.sensor] += 1
 
     def _apply(self, upd: _Update) -> None:
         H = _H[upd.sensor]
