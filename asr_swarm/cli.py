@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "agent": ("firmware_py.agent_cli", "one robot's onboard agent"),
     "acoustic": ("sim_bridge.acoustic.cli", "the acoustic-link emulator between the modems"),
     "study": ("sim_bridge.study.cli", "compare search methods in fast time over many runs"),
+    "mission": ("sim_bridge.mission_cli", "run every process of a mission and write its report"),
     "gcs": ("groundstation.cli", "the ground station: watch and command the swarm over MAVLink"),
 }
 

@@ -1,0 +1,76 @@
+"""``asr-swarm mission``: every process of one scenario's mission, and its report."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from collections import Counter
+from pathlib import Path
+
+from protocol.acoustic import Stage
+from protocol.mission_key import KeyFileError, load_key
+from protocol.scenario import ScenarioError, load_scenario
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Declare the command's arguments."""
+    a = parser.add_argument
+    a("--scenario", required=True, metavar="FILE", help="scenario file (TOML)")
+    a("--out", required=True, type=Path, metavar="DIR", help="report, tlog and logs go here")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", action="store_true", help="lockstep, unpaced (the default)")
+    mode.add_argument("--speedup", metavar="K", help="real time scaled by K, no lockstep")
+    a("--key", type=Path, metavar="FILE", help="mission key (default: a fresh one in DIR)")
+
+
+def _progress(w: object) -> None:
+    stages = Counter(Stage(s.stage).name for s in w.status.values())  # type: ignore[attr-defined]
+    text = ", ".join(f"{n} {k}" for n, k in sorted(stages.items()))
+    locked = len(w.locked_at)  # type: ignore[attr-defined]
+    total = len(w.sc.targets)  # type: ignore[attr-defined]
+    print(f"\rt={w.t:7.1f} s  locked {locked}/{total}  {text:<50}", end="", file=sys.stderr)  # type: ignore[attr-defined]
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the mission; 0 when every target was locked, 1 when not, 2 on bad input."""
+    try:
+        sc = load_scenario(args.scenario)
+        if args.key:
+            load_key(args.key)
+        if args.speedup is not None and not float(args.speedup) > 0:
+            raise ValueError
+    except (ScenarioError, KeyFileError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError:
+        print(f"error: --speedup must be a positive number, got {args.speedup}", file=sys.stderr)
+        return 2
+    from sim_bridge.mission import Mission
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    lockstep = args.speedup is None
+    mission = Mission(
+        Path(args.scenario),
+        sc,
+        args.out,
+        lockstep=lockstep,
+        speedup="max" if lockstep else str(args.speedup),
+        key_path=args.key,
+    )
+    report = mission.run(stop, _progress if sys.stderr.isatty() else None)
+    print(file=sys.stderr)
+    for t in report["targets"]:
+        where = ", ".join(f"{v:g}" for v in t["position_m"])
+        state = (
+            f"locked at {t['locked_at_s']} s by robot {t['locked_by']}"
+            if t["locked"]
+            else "not locked"
+        )
+        print(f"target ({where}): {state}")
+    wall, where = report["wall_time_s"], args.out / "report.json"
+    print(f"sim {report['sim_time_s']} s in {wall} s wall; report {where}")
+    return 0 if report["all_locked"] else 1
