@@ -9,7 +9,6 @@ overruns, slips, CPU time per run) and each robot's EKF position error against t
 from __future__ import annotations
 
 import argparse
-import socket
 import subprocess
 import sys
 import time
@@ -22,14 +21,9 @@ import zenoh
 from protocol import messages as m
 from protocol import topics as T
 from protocol.zenoh_config import make_config
+from sim_bridge.mission import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _at(truth: list[m.Truth], times: np.ndarray, t: float) -> tuple[float, float, float]:
@@ -42,7 +36,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seconds", type=float, default=60.0)
     args = p.parse_args(argv)
     sc = str(ROOT / "scenarios" / "paper.toml")
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = f"tcp/127.0.0.1:{free_port()}"
     cmd = [sys.executable, "-m", "asr_swarm"]
     quiet = ["--log-level", "WARNING"]
     procs = [subprocess.Popen([*cmd, "sim", "--scenario", sc, "--listen", ep, *quiet])]

@@ -9,25 +9,20 @@ wall time) and the real-time factor.
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from sim_bridge.mission import free_port
+
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def run(duration: float, speedup: str) -> tuple[float, float]:
     cmd = [sys.executable, "-m", "asr_swarm", "sim", "--scenario", "scenarios/paper.toml"]
     cmd += ["--duration", str(duration), "--speedup", speedup, "--log-level", "WARNING"]
-    cmd += ["--listen", f"tcp/127.0.0.1:{_port()}"]
+    cmd += ["--listen", f"tcp/127.0.0.1:{free_port()}"]
     t0 = time.monotonic()
     p = subprocess.Popen(cmd, cwd=ROOT)
     _, status, usage = os.wait4(p.pid, 0)

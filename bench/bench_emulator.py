@@ -9,7 +9,6 @@ sim time each frame went out) is printed, with its outcome totals.
 from __future__ import annotations
 
 import re
-import socket
 import subprocess
 import sys
 import tempfile
@@ -23,15 +22,10 @@ from protocol import topics as T
 from protocol.acoustic import Stage, Status, StatusFlag, encode
 from protocol.mission_key import default_key
 from protocol.zenoh_config import make_config
+from sim_bridge.mission import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 SECONDS = 30.0
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def main() -> None:
@@ -39,7 +33,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         sc = Path(d) / "s2c.toml"
         sc.write_text(text)
-        ep = f"tcp/127.0.0.1:{_port()}"
+        ep = f"tcp/127.0.0.1:{free_port()}"
         cmd = [sys.executable, "-m", "asr_swarm"]
         quiet = ["--log-level", "WARNING"]
         sim = subprocess.Popen([*cmd, "sim", "--scenario", str(sc), "--listen", ep, *quiet])

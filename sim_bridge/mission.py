@@ -40,7 +40,8 @@ from protocol.zenoh_config import make_config
 STOP_GRACE_S = 10.0
 
 
-def _free_port(kind: int = socket.SOCK_STREAM) -> int:
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    """A port free on 127.0.0.1 now (TCP by default) for a process about to listen on it."""
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
@@ -132,8 +133,8 @@ class Mission:
         self.key_path = key_path
         self.watch = Watch(sc, load_key(key_path))
         self.procs: dict[str, subprocess.Popen] = {}
-        self.endpoint = f"tcp/127.0.0.1:{_free_port()}"
-        self.mav_port = _free_port(socket.SOCK_DGRAM)
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.mav_port = free_port(socket.SOCK_DGRAM)
 
     def _start(self, name: str, *args: str) -> None:
         log = open(self.out / "logs" / f"{name}.log", "w")  # noqa: SIM115 (lives with the process)
