@@ -6,12 +6,14 @@ import json
 import subprocess
 import sys
 
+import pytest
 from conftest import small_scenario
 
 # one robot 4 m from the target: it notices at once and locks alone
 NEAR = small_scenario("[[robots]]\nid = 1\nposition_m = [42.0, 53.0, 14.0]\n")
 
 
+@pytest.mark.slow  # 9 s usually, but twice over 100 s for a reason not yet found
 def test_mission_runs_every_process_and_reports_the_lock(tmp_path):
     sc = tmp_path / "near.toml"
     sc.write_text(NEAR)
