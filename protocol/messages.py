@@ -148,6 +148,16 @@ class AgentStatus(_Msg):
     position_sd_m: float = 0.0
 
 
+# Sim health for the launcher and the report: what happened on each robot's bus.
+class SimStats(_Msg):
+    t: float
+    tick: int
+    real_time_factor: float
+    robots: dict[str, dict[str, int]]  # robot id -> counters (CAN, ESC, collisions)
+    mesh_rejected: int  # frames off the mesh that did not decode
+    lockstep_dropped: list[int]  # agents dropped from the lockstep for silence, in order
+
+
 # Faults injected at run time: the same tables as the scenario's [[faults]].
 class FaultCommand(_Msg):
     fault: Fault
@@ -167,5 +177,6 @@ MESSAGE_TYPES: tuple[type[_Msg], ...] = (
     AcousticStats,
     CanFrame,
     AgentStatus,
+    SimStats,
     FaultCommand,
 )

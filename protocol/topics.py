@@ -125,6 +125,14 @@ AGENT_STATUS = Topic(
     "launcher, report",
     "loop figures and counters, 1 Hz",
 )
+SIM_STATS = Topic(
+    "sim_stats",
+    "sim/stats",
+    m.SimStats,
+    "sim",
+    "launcher, report",
+    "CAN, ESC and lockstep counters, 1 Hz",
+)
 FAULTS = Topic(
     "faults", "faults", m.FaultCommand, "launcher, user", "sim, acoustic", "inject a fault now"
 )
@@ -143,6 +151,7 @@ TOPICS: tuple[Topic, ...] = (
     ACOUSTIC_STATS,
     CAN,
     AGENT_STATUS,
+    SIM_STATS,
     FAULTS,
 )
 # What an agent may subscribe to: its sensors, the clock, its modem. Never truth.

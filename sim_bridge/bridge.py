@@ -82,6 +82,7 @@ class SimBridge:
             (t.name, i): pub(t.key(i)) for t in (*_TOPIC_OF.values(), T.TRUTH) for i in self.ids
         }
         self._clock_pub = pub(T.CLOCK.key())
+        self._stats_pub = pub(T.SIM_STATS.key())
         sub = session.declare_subscriber
         self._subs = [
             sub(T.CLOCK_ACK.wildcard(), lambda s: self._take(T.CLOCK_ACK, s, self._acks)),
@@ -231,9 +232,22 @@ class SimBridge:
             sum(sum(e.bad.values()) for e in self.escs.values()),
             self.rejected,
         )
+        self._stats_pub.put(T.SIM_STATS.encode(self.stats(wall_rtf)))
+
+    def stats(self, real_time_factor: float) -> m.SimStats:
+        """Counters per robot: CAN frames taken and dropped by a fault, the ESC's own."""
+        robots = {}
+        for i, rid in enumerate(self.ids):
+            counters = {f"esc_{k}": n for k, n in self.escs[rid].counters().items()}
+            counters["can_received"] = self.can_received[rid]
+            counters["can_dropped_fault"] = self.can_dropped[rid]
+            counters["collisions"] = int(self.physics.collision_count[i])
+            robots[str(rid)] = counters
+        dropped = [rid for rid, _ in self.barrier.dropped]
+        return m.SimStats(self.t, self.tick, real_time_factor, robots, self.rejected, dropped)
 
     def close(self) -> None:
         for s in self._subs:
             s.undeclare()
-        for p in [*self._pubs.values(), self._clock_pub]:
+        for p in [*self._pubs.values(), self._clock_pub, self._stats_pub]:
             p.undeclare()

@@ -84,6 +84,9 @@ def test_optional_tables_parse():
             "acoustic_corrupt",
             "can_loss",
             "sensor_dropout",
+            "gcs_loss",
+            "mesh_corrupt",
+            "mesh_forge",
         }
     )
     part = next(f for f in sc.faults if isinstance(f, AcousticPartition))
@@ -262,6 +265,18 @@ BAD = [
         with_fault("acoustic_burst", "duration_s = 5.0\np_gb = 2.0\np_bg = 0.5"),
         "faults[0].p_gb",
         "between 0 and 1",
+    ),
+    (
+        "mesh-rate",
+        with_fault("mesh_corrupt", "robot = 1\nduration_s = 5.0\nrate_hz = 0.0"),
+        "faults[0].rate_hz",
+        "positive",
+    ),
+    (
+        "gcs-loss-duration",
+        with_fault("gcs_loss", "duration_s = 0.0"),
+        "faults[0].duration_s",
+        "positive",
     ),
     (
         "delay-negative",

@@ -30,6 +30,7 @@ SAMPLES: dict[type, msgspec.Struct] = {
     m.AgentStatus: m.AgentStatus(
         2.0, 1, 1, {"fast": m.LoopFigures(50.0, 100, 0.1, 0.9, 1.2, 0, 0)}, {"rx": 3}
     ),
+    m.SimStats: m.SimStats(3.0, 150, 2.5, {"1": {"can_received": 10}}, 0, [2]),
     m.FaultCommand: m.FaultCommand(KillAgent(at_s=3.0, robot=2)),
 }
 

@@ -211,6 +211,8 @@ def _check_faults(sc: Scenario) -> None:
         for name in ("rate", "p_gb", "p_bg", "loss_good", "loss_bad"):
             if hasattr(f, name):
                 _fraction(f"{key}.{name}", getattr(f, name))
+        if hasattr(f, "rate_hz"):
+            _positive(f"{key}.rate_hz", f.rate_hz)
         for name in ("delay_s", "jitter_s"):
             if hasattr(f, name):
                 _non_negative(f"{key}.{name}", getattr(f, name))

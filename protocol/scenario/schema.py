@@ -211,6 +211,28 @@ class SensorDropout(_Fault, tag="sensor_dropout"):
     sensor: str
 
 
+class GcsLoss(_Fault, tag="gcs_loss"):
+    """The ground station falls silent (its process is stopped) for ``duration_s``."""
+
+    duration_s: float
+
+
+class MeshCorrupt(_Fault, tag="mesh_corrupt"):
+    """Garbled messages on the robot's mesh topics (sensors, modem), ``rate_hz`` of them."""
+
+    duration_s: float
+    robot: int
+    rate_hz: float = 20.0
+
+
+class MeshForge(_Fault, tag="mesh_forge"):
+    """Well-formed modem frames not signed with the mission key, handed to the robot."""
+
+    duration_s: float
+    robot: int
+    rate_hz: float = 5.0
+
+
 Fault = (
     KillAgent
     | RestartAgent
@@ -223,6 +245,9 @@ Fault = (
     | AcousticCorrupt
     | CanLoss
     | SensorDropout
+    | GcsLoss
+    | MeshCorrupt
+    | MeshForge
 )
 ACOUSTIC_FAULTS = (
     AcousticLoss,
@@ -233,6 +258,8 @@ ACOUSTIC_FAULTS = (
     AcousticDuplicate,
     AcousticCorrupt,
 )
+# Faults the launcher carries out itself: on processes, or as a stranger on the mesh.
+LAUNCHER_FAULTS = (KillAgent, RestartAgent, GcsLoss, MeshCorrupt, MeshForge)
 FAULT_KINDS = tuple(t.__struct_config__.tag for t in Fault.__args__)
 
 
