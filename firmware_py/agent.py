@@ -72,8 +72,10 @@ class Agent:
         *,
         autostart: bool = False,
         goto: tuple[float, float, float] | None = None,
+        can_log: can.Listener | None = None,
     ) -> None:
         self.cfg, self.bus, self.mav = cfg, bus, mav
+        self.can_log = can_log  # every frame this robot sends and takes, stamped in agent time
         self.id = cfg.robot_id
         self.mesh = Mesh(session, self.id)
         s = cfg.sensors
@@ -213,6 +215,9 @@ class Agent:
 
     def _can_in(self, t: float) -> None:
         while (frame := self.bus.recv(timeout=0.0)) is not None:
+            if self.can_log is not None:
+                frame.timestamp = t
+                self.can_log(frame)
             try:
                 rec = thrusters.decode(frame)
             except CanFrameError as exc:
@@ -248,6 +253,10 @@ class Agent:
             self.can_frames += 1
         except can.CanError:
             self.counters["can_send_errors"] += 1
+            return
+        if self.can_log is not None:
+            frame.timestamp, frame.is_rx = self.clock.t, False
+            self.can_log(frame)
 
     def _control(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         action = self.failsafes.action
@@ -362,7 +371,9 @@ class Agent:
 
     # ------------------------------------------------------------------ failsafes
     def _check_failsafes(self, t: float) -> None:
-        gcs = self.mav.last_gcs_heartbeat if self.mav else None
+        heard = self.mav.last_gcs_heartbeat if self.mav else None
+        # the rules run on agent time: the wall-clock silence, as an agent-time "last ok"
+        gcs = None if heard is None else t - (time.monotonic() - heard)
         for name, change in self.failsafes.update(
             t,
             {
@@ -426,7 +437,7 @@ class Agent:
         for text in self._texts:
             mav.text(text)
         self._texts.clear()
-        mav.poll(t, self._on_command)
+        mav.poll(self._on_command)
 
     def _locked_count(self) -> int:
         return sum(1 for i in self.brain.targets.values() if i.flag is TargetFlag.SEARCHED)
@@ -468,9 +479,12 @@ class Agent:
         counters["can_frames_sent"] = self.can_frames
         counters["modem_frames_sent"] = self.mesh.modem_frames
         counters.update({f"modem_rejected_{k}": v for k, v in self.modem_rejects.items()})
+        counters.update({f"mesh_rejected_{k}": v for k, v in self.mesh.rejected.items()})
         counters.update({f"failsafe_{k}": v for k, v in self.failsafes.counts().items()})
         if self.mav:
             counters.update({f"mavlink_{k}": v for k, v in self.mav.commands.items()})
+            counters.update({f"mavlink_rx_{k}": v for k, v in self.mav.received().items()})
+            counters["mavlink_sent"] = sum(self.mav.sent.values())
         est = tuple(float(v) for v in self.ekf.position)
         sd = float(np.sqrt(np.sum(self.ekf.position_sd**2)))
         self.mesh.publish_status(

@@ -7,6 +7,7 @@ import logging
 import signal
 import sys
 import threading
+from pathlib import Path
 
 from firmware_py.failsafe import Action
 from firmware_py.search import METHODS
@@ -36,6 +37,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     a("--goto", type=_point, metavar="X,Y,Z", help="bring-up: hold this goal, no search")
     a("--gcs-loss", choices=["hold", "surface"], default="hold",
       help="what the ground-station-loss failsafe does")  # fmt: skip
+    a("--can-log", type=Path, metavar="FILE",
+      help="record its CAN frames; python-can format by suffix (.log .asc .blf)")  # fmt: skip
     a("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     zenoh_config.add_arguments(parser)
 
@@ -56,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
     except KeyError:
         print(f"error: --id {args.id}: no robot has that id in {args.scenario}", file=sys.stderr)
         return 2
+    import can
     import zenoh
 
     from firmware_py.agent import Agent
@@ -71,9 +75,16 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     zenoh.init_log_from_env_or("error")
     try:
+        can_log = can.Logger(args.can_log) if args.can_log else None
+    except (OSError, ValueError) as exc:  # python-can: ValueError for an unknown suffix
+        print(f"error: --can-log {args.can_log}: {exc}", file=sys.stderr)
+        return 2
+    try:
         mav = None if args.gcs == "none" else MavlinkIO(args.gcs, args.id, key)
     except Exception as exc:  # pymavlink raises OSError or its own errors for a bad URL
         print(f"error: --gcs {args.gcs}: {exc}", file=sys.stderr)
+        if can_log:
+            can_log.stop()
         return 2
     session = zenoh.open(cfg_z)
     bus = open_bus(args.id, session=session)
@@ -85,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
         mav,
         autostart=args.autostart or args.goto is not None,
         goto=args.goto,
+        can_log=can_log,
     )
     log.info("robot %d up; CAN %s; MAVLink %s", args.id, describe(bus), args.gcs)
     try:
@@ -92,6 +104,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         agent.close()
         bus.shutdown()
+        if can_log:
+            can_log.stop()
         if mav:
             mav.close()
         session.close()

@@ -7,6 +7,7 @@ COMMAND_ACK: a refused one with its refusal result and a STATUSTEXT saying why.
 
 from __future__ import annotations
 
+import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 
@@ -23,7 +24,9 @@ Handler = Callable[[mav.MAVLink_command_long_message], mp.Refusal | None]
 class MavlinkIO:
     def __init__(self, url: str, robot_id: int, key: bytes) -> None:
         self.link = open_link(url, robot_id, mp.ROBOT_COMPID, key, sign_outgoing=True)
-        self.last_gcs_heartbeat: float | None = None  # agent time
+        # wall (monotonic) time: the ground station and its link live in real time, even
+        # when the sim runs faster, so its silence is measured on the wall clock
+        self.last_gcs_heartbeat: float | None = None
         self.sent: Counter[str] = Counter()
         self.commands: Counter[str] = Counter()  # accepted / refused: <reason>
 
@@ -62,20 +65,27 @@ class MavlinkIO:
         self.link.mav.statustext_send(st.severity, st.text.encode())
         self.sent["STATUSTEXT"] += 1
 
+    def received(self) -> Counter[str]:
+        """Frames received from every system, by signature (signed, unsigned, bad, ...)."""
+        out: Counter[str] = Counter()
+        for counts in self.link.signature_counts.values():
+            out.update({sig.value: n for sig, n in counts.items()})
+        return out
+
     # ---------------------------------------------------------------- commands in
-    def poll(self, now: float, handle: Handler, budget: int = 20) -> None:
+    def poll(self, handle: Handler, budget: int = 20) -> None:
         """Read what has arrived (at most ``budget`` frames) and answer every command."""
         for _ in range(budget):
             frame = self.link.recv(0.0)
             if frame is None:
                 return
-            self._take(now, frame, handle)
+            self._take(frame, handle)
 
-    def _take(self, now: float, frame: Frame, handle: Handler) -> None:
+    def _take(self, frame: Frame, handle: Handler) -> None:
         msg = frame.msg
         kind = msg.get_type()
         if kind == "HEARTBEAT" and msg.get_srcSystem() == mp.GCS_SYSID and frame.trusted:
-            self.last_gcs_heartbeat = now
+            self.last_gcs_heartbeat = time.monotonic()
         if kind not in mp.COMMAND_MESSAGES:
             return
         refusal = check_command(frame) or handle(msg)
