@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test test-slow lint bench study
+.PHONY: test test-slow test-faults lint bench study
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -20,6 +20,9 @@ test: lint
 
 test-slow: $(STAMP)
 	$(VENV)/bin/pytest -m slow
+
+test-faults: $(STAMP)
+	$(VENV)/bin/pytest -m faults
 
 bench: $(STAMP)
 	$(PY) -m bench

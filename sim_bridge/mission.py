@@ -1,21 +1,18 @@
 """The mission launcher: every process of a mission for one scenario, and its report.
 
 Starts the sim bridge (lockstep by default), the acoustic emulator, one agent per robot
-(armed and searching from the start) and the ground station (headless, recording a
-tlog) as separate processes on one loopback mesh; watches the mesh for the truth, the
-agents' status, the link statistics and the LOCKED frames; stops every process when all
-targets are locked or time runs out (or on Ctrl-C); and writes ``report.json``.
-
-A target counts as locked when a robot broadcasts LOCKED within the lock radius (plus
-half a metre) of it, judged against the truth: the launcher, unlike the robots, may know
-where the targets are.
+(armed and searching from the start, recording its CAN bus) and the ground station
+(headless, recording a tlog) as separate processes on one loopback mesh; carries out the
+scenario's launcher faults on sim time (``mission_faults``); stops every process when
+all targets are locked or time runs out (or on Ctrl-C); and writes ``report.json``,
+``trace.json`` and the plots. What it sees on the mesh is kept by ``mission_watch``; the
+report is built by ``mission_report``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
-import math
 import os
 import signal
 import socket
@@ -23,21 +20,22 @@ import subprocess
 import sys
 import threading
 import time
-from collections import Counter, defaultdict
-from dataclasses import dataclass, field
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+import msgspec
 
-from protocol import messages as m
 from protocol import topics as T
-from protocol.acoustic import FrameError, Locked, decode
 from protocol.mission_key import load_key, write_key
-from protocol.scenario import Scenario, radius_for
+from protocol.scenario import Scenario
 from protocol.zenoh_config import make_config
+from sim_bridge.mission_faults import Action, Injector, schedule
+from sim_bridge.mission_report import RobotFacts, RunFacts, report, trace
+from sim_bridge.mission_watch import Watch
 
 STOP_GRACE_S = 10.0
+POLL_S = 0.1  # wall seconds between looks at the mission (and launcher faults)
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -47,54 +45,8 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
         return s.getsockname()[1]
 
 
-@dataclass
-class Watch:
-    """What the launcher has seen on the mesh (filled by Zenoh's callback threads)."""
-
-    sc: Scenario
-    key: bytes
-    t: float = 0.0
-    truth: dict[int, m.Truth] = field(default_factory=dict)
-    path_m: Counter[int] = field(default_factory=Counter)
-    status: dict[int, m.AgentStatus] = field(default_factory=dict)
-    ekf_sq: dict[int, list[float]] = field(default_factory=lambda: defaultdict(list))
-    acoustic: m.AcousticStats | None = None
-    locked_at: dict[int, tuple[float, int]] = field(default_factory=dict)  # target -> (t, by)
-
-    def on_clock(self, c: m.Clock) -> None:
-        self.t = max(self.t, c.t)
-
-    def on_truth(self, tr: m.Truth) -> None:
-        last = self.truth.get(tr.id)
-        if last is not None:
-            self.path_m[tr.id] += math.dist(last.position_m, tr.position_m)
-        self.truth[tr.id] = tr
-
-    def on_status(self, st: m.AgentStatus) -> None:
-        self.status[st.id] = st
-        tr = self.truth.get(st.id)
-        if tr is not None and st.t > 5.0:
-            self.ekf_sq[st.id].append(math.dist(tr.position_m, st.position_m) ** 2)
-
-    def on_tx(self, tx: m.AcousticTx) -> None:
-        try:
-            frame = decode(tx.frame, self.key)
-        except FrameError:
-            return
-        if not isinstance(frame, Locked):
-            return
-        reach = radius_for(self.sc.signal.lock, self.sc.signal) + 0.5
-        for k, target in enumerate(self.sc.targets):
-            if k not in self.locked_at and math.dist(frame.position, target.position_m) <= reach:
-                self.locked_at[k] = (tx.t, frame.src)
-
-    @property
-    def all_locked(self) -> bool:
-        return len(self.locked_at) == len(self.sc.targets)
-
-
 def _subscribe(session: Any, watch: Watch) -> list[Any]:
-    def sink(topic: T.Topic, fn: Any) -> Any:
+    def sink(topic: T.Topic, fn: Callable[[Any], None]) -> Callable[[Any], None]:
         def take(sample: Any) -> None:
             # a bad frame is not ours to count: the processes count their own rejects
             with contextlib.suppress(T.MessageError):
@@ -107,7 +59,8 @@ def _subscribe(session: Any, watch: Watch) -> list[Any]:
         (T.TRUTH.wildcard(), sink(T.TRUTH, watch.on_truth)),
         (T.AGENT_STATUS.wildcard(), sink(T.AGENT_STATUS, watch.on_status)),
         (T.ACOUSTIC_TX.wildcard(), sink(T.ACOUSTIC_TX, watch.on_tx)),
-        (T.ACOUSTIC_STATS.key(), sink(T.ACOUSTIC_STATS, lambda s: setattr(watch, "acoustic", s))),
+        (T.ACOUSTIC_STATS.key(), sink(T.ACOUSTIC_STATS, watch.on_acoustic)),
+        (T.SIM_STATS.key(), sink(T.SIM_STATS, watch.on_sim)),
     ]
     return [session.declare_subscriber(k, f) for k, f in subs]
 
@@ -125,25 +78,40 @@ class Mission:
     ) -> None:
         self.path, self.sc, self.out = scenario_path, sc, out
         self.lockstep, self.speedup = lockstep, speedup
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "logs").mkdir(exist_ok=True)
+        for sub in ("logs", "can"):
+            (out / sub).mkdir(parents=True, exist_ok=True)
         if key_path is None:
             key_path = out / "mission.key"
             write_key(key_path)  # a fresh secret per mission
         self.key_path = key_path
         self.watch = Watch(sc, load_key(key_path))
         self.procs: dict[str, subprocess.Popen] = {}
+        self.robots = {r.id: RobotFacts() for r in sc.robots}
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.mav_port = free_port(socket.SOCK_DGRAM)
+        self.actions = schedule(sc.faults)
+        self.injectors: list[Injector] = []
+        self.faults: list[dict[str, Any]] = []  # what was done, for the report
 
+    # ------------------------------------------------------------------ processes
     def _start(self, name: str, *args: str) -> None:
-        log = open(self.out / "logs" / f"{name}.log", "w")  # noqa: SIM115 (lives with the process)
+        log = open(self.out / "logs" / f"{name}.log", "a")  # noqa: SIM115 (lives with the process)
         self.procs[name] = subprocess.Popen(
             [sys.executable, "-m", "asr_swarm", *args],
+            stdin=subprocess.DEVNULL,
             stdout=log,
             stderr=subprocess.STDOUT,
             start_new_session=True,  # Ctrl-C reaches the launcher, which stops them in order
         )
+
+    def _start_agent(self, rid: int) -> None:
+        starts = len(self.robots[rid].exit_codes)
+        suffix = "" if starts == 0 else f"-{starts + 1}"
+        self._start(f"agent{rid}", "agent", "--scenario", str(self.path), "--id", str(rid),
+                    "--connect", self.endpoint, "--key", str(self.key_path), "--autostart",
+                    "--gcs", f"udpout:127.0.0.1:{self.mav_port}",
+                    "--can-log", str(self.out / "can" / f"robot{rid}{suffix}.log"))  # fmt: skip
+        self.robots[rid].exit_codes.append(None)
 
     def start(self) -> None:
         sc, ep, key = str(self.path), self.endpoint, str(self.key_path)
@@ -154,11 +122,76 @@ class Mission:
                     "--report", str(self.out / "gcs"))  # fmt: skip
         self._start("acoustic", "acoustic", "--scenario", sc, "--connect", ep)
         for r in self.sc.robots:
-            self._start(f"agent{r.id}", "agent", "--scenario", sc, "--id", str(r.id),
-                        "--connect", ep, "--key", key, "--autostart",
-                        "--gcs", f"udpout:127.0.0.1:{self.mav_port}")  # fmt: skip
+            self._start_agent(r.id)
 
-    def run(self, stop: threading.Event, progress: Any = None) -> dict[str, Any]:
+    def _reap(self, rid: int) -> None:
+        p = self.procs[f"agent{rid}"]
+        p.wait()
+        self.robots[rid].exit_codes[-1] = p.returncode
+
+    # ------------------------------------------------------------------ faults
+    def _act(self, a: Action) -> None:
+        f, t = a.fault, self.watch.t
+        robot = getattr(f, "robot", None)
+        done: dict[str, Any] = {"at_s": round(t, 3), "kind": f.__struct_config__.tag}
+        if robot is not None:
+            done["robot"] = robot
+        name = f"agent{robot}"
+        if a.kind == "kill":
+            p = self.procs[name]
+            done["result"] = "was not running"
+            if p.poll() is None:
+                p.kill()  # SIGKILL: no goodbye on the bus, the ESC has to time out
+                self._reap(robot)
+                self.robots[robot].down.append([round(t, 3), None])
+                done["result"] = "killed"
+        elif a.kind == "restart":
+            if self.procs[name].poll() is not None:
+                self._reap(robot)
+                self._start_agent(robot)
+                down = self.robots[robot].down
+                if down and down[-1][1] is None:
+                    down[-1][1] = round(t, 3)
+                done["result"] = "restarted"
+            else:
+                done["result"] = "was running"
+        elif a.kind == "gcs_stop":
+            self.procs["gcs"].send_signal(signal.SIGSTOP)
+            done["until_s"] = round(a.at_s + f.duration_s, 3)
+        elif a.kind == "gcs_resume":
+            self.procs["gcs"].send_signal(signal.SIGCONT)
+            return  # reported with its stop
+        else:
+            inj = Injector(f, self.sc.seed)
+            self.injectors.append(inj)
+            done["until_s"] = round(inj.until_s, 3)
+            done["injector"] = inj  # replaced by its count when the report is made
+        self.faults.append(done)
+
+    def _faults_due(self, session: Any) -> None:
+        t = self.watch.t
+        while self.actions and self.actions[0].at_s <= t:
+            self._act(self.actions.pop(0))
+        for inj in self.injectors:
+            for key, payload in inj.due(t):
+                session.put(key, payload)
+        self.injectors = [i for i in self.injectors if not i.done]
+
+    def _scenario_faults(self) -> list[dict[str, Any]]:
+        """The faults the sim and the emulator carry out, as the scenario times them."""
+        launcher = {id(a.fault) for a in schedule(self.sc.faults)}
+        out = []
+        for f in self.sc.faults:
+            if id(f) in launcher or f.at_s > self.watch.t:
+                continue
+            d = msgspec.to_builtins(f)
+            if "duration_s" in d:
+                d["until_s"] = f.at_s + f.duration_s
+            out.append(d)
+        return out
+
+    # ------------------------------------------------------------------ the run
+    def run(self, stop: threading.Event, progress: Callable[[Watch], None] | None = None) -> dict:
         import zenoh
 
         wall0 = time.monotonic()
@@ -172,20 +205,22 @@ class Mission:
                     break
                 if self.procs["sim"].poll() is not None:
                     break
+                self._faults_due(session)
                 if progress:
                     progress(w)
-                stop.wait(0.5)
+                stop.wait(POLL_S)
         finally:
             self.stop()
             for s in subs:
                 s.undeclare()
             session.close()
-        report = self.report(time.monotonic() - wall0)
-        (self.out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-        return report
+        return self.finish(time.monotonic() - wall0)
 
     def stop(self) -> None:
         """Agents first (they disable their thrusters), then the rest; none left behind."""
+        gcs = self.procs.get("gcs")
+        if gcs is not None and gcs.poll() is None:
+            gcs.send_signal(signal.SIGCONT)  # a stopped process cannot take SIGTERM
         order = [n for n in self.procs if n.startswith("agent")] + ["acoustic", "gcs", "sim"]
         for name in order:
             p = self.procs.get(name)
@@ -198,50 +233,29 @@ class Mission:
             except subprocess.TimeoutExpired:
                 os.killpg(p.pid, signal.SIGKILL)
                 p.wait()
+        for rid in self.robots:
+            self._reap(rid)
 
-    def report(self, wall_s: float) -> dict[str, Any]:
-        w = self.watch
-        targets = []
-        for k, tg in enumerate(self.sc.targets):
-            at = w.locked_at.get(k)
-            targets.append(
-                {
-                    "position_m": list(tg.position_m),
-                    "locked": at is not None,
-                    "locked_at_s": None if at is None else round(at[0], 3),
-                    "locked_by": None if at is None else at[1],
-                }
-            )
-        robots = {}
-        for r in self.sc.robots:
-            st = w.status.get(r.id)
-            sq = w.ekf_sq.get(r.id, [])
-            robots[str(r.id)] = {
-                "loops": {
-                    name: {
-                        "rate_hz": f.rate_hz,
-                        "lateness_p99_ms": round(f.lateness_p99_ms, 3),
-                        "overruns": f.overruns,
-                        "slips": f.slips,
-                    }
-                    for name, f in (st.loops.items() if st else ())
-                },
-                "ekf_error_rms_m": round(float(np.sqrt(np.mean(sq))), 3) if sq else None,
-                "path_length_m": round(w.path_m[r.id], 1),
-                "counters": dict(st.counters) if st else {},
-                "exit_code": self.procs[f"agent{r.id}"].returncode,
-            }
-        acoustic: Counter[str] = Counter()
-        for link in w.acoustic.links if w.acoustic else ():
-            acoustic.update(link.outcomes)
-        return {
-            "scenario": self.sc.name,
-            "all_locked": w.all_locked,
-            "targets": targets,
-            "sim_time_s": round(w.t, 3),
-            "wall_time_s": round(wall_s, 3),
-            "mode": "lockstep" if self.lockstep else f"speedup {self.speedup}",
-            "robots": robots,
-            "acoustic": {"outcomes": dict(acoustic)},
-            "processes": {n: p.returncode for n, p in self.procs.items()},
-        }
+    def finish(self, wall_s: float) -> dict[str, Any]:
+        """Write report.json, trace.json and the plots; return the report."""
+        from sim_bridge.mission_plots import plot_mission
+
+        for f in self.faults:
+            if "injector" in f:
+                f["injected"] = f.pop("injector").sent
+        gcs_path = self.out / "gcs" / "report.json"
+        facts = RunFacts(
+            wall_s=wall_s,
+            mode="lockstep" if self.lockstep else f"speedup {self.speedup}",
+            processes={n: p.returncode for n, p in self.procs.items()},
+            robots=self.robots,
+            faults=sorted(self.faults + self._scenario_faults(), key=lambda f: f["at_s"]),
+            gcs=json.loads(gcs_path.read_text()) if gcs_path.exists() else None,
+        )
+        rep = report(self.watch, facts)
+        (self.out / "report.json").write_text(json.dumps(rep, indent=2) + "\n")
+        tr = trace(self.watch, facts, rep)
+        (self.out / "trace.json").write_text(json.dumps(tr) + "\n")
+        (self.out / "plots").mkdir(exist_ok=True)
+        plot_mission(tr, self.out / "plots")
+        return rep

@@ -8,10 +8,14 @@ import sys
 import threading
 from collections import Counter
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from protocol.acoustic import Stage
 from protocol.mission_key import KeyFileError, load_key
 from protocol.scenario import ScenarioError, load_scenario
+
+if TYPE_CHECKING:
+    from sim_bridge.mission_watch import Watch
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -25,12 +29,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     a("--key", type=Path, metavar="FILE", help="mission key (default: a fresh one in DIR)")
 
 
-def _progress(w: object) -> None:
-    stages = Counter(Stage(s.stage).name for s in w.status.values())  # type: ignore[attr-defined]
-    text = ", ".join(f"{n} {k}" for n, k in sorted(stages.items()))
-    locked = len(w.locked_at)  # type: ignore[attr-defined]
-    total = len(w.sc.targets)  # type: ignore[attr-defined]
-    print(f"\rt={w.t:7.1f} s  locked {locked}/{total}  {text:<50}", end="", file=sys.stderr)  # type: ignore[attr-defined]
+def _progress(w: Watch) -> None:
+    stages = Counter(Stage(s.stage).name.lower() for s in w.status.values())
+    text = " ".join(f"{n} {k}" for n, k in sorted(stages.items()))
+    rtf = f"  rtf {w.sim.real_time_factor:4.1f}" if w.sim else ""
+    locked = f"locked {len(w.locked_at)}/{len(w.sc.targets)}"
+    print(f"\rt={w.t:7.1f} s{rtf}  {locked}  robots: {text:<48}", end="", file=sys.stderr)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,0 +1,95 @@
+"""What the mission launcher sees on the mesh: truth, agents' status, link and sim stats,
+and the LOCKED frames, kept as the tracks and timelines the report and the plots need.
+
+Pure: Zenoh's callback threads hand decoded messages to the ``on_*`` methods (each only
+updates this object's state); nothing here does I/O.
+
+A target counts as locked when a robot broadcasts LOCKED while it truly is within the
+lock radius (plus half a metre) of the target: the launcher, unlike the robots, may know
+where the targets and the robots are.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
+
+from protocol import messages as m
+from protocol.acoustic import FrameError, Locked, decode
+from protocol.scenario import Scenario, radius_for
+
+TRACK_PERIOD_S = 0.5  # truth is kept at 2 Hz: enough for the plots, small for trace.json
+EKF_SETTLE_S = 5.0  # EKF error counts from here: the filter starts from the launch point
+LOCK_MARGIN_M = 0.5  # the intensity a robot locks on is noisy
+
+
+@dataclass
+class Track:
+    t: list[float] = field(default_factory=list)
+    xyz: list[tuple[float, float, float]] = field(default_factory=list)
+
+
+@dataclass
+class Watch:
+    sc: Scenario
+    key: bytes
+    t: float = 0.0
+    truth: dict[int, m.Truth] = field(default_factory=dict)
+    truth_track: dict[int, Track] = field(default_factory=lambda: defaultdict(Track))
+    ekf_track: dict[int, Track] = field(default_factory=lambda: defaultdict(Track))
+    stages: dict[int, list[tuple[float, int]]] = field(default_factory=lambda: defaultdict(list))
+    path_m: Counter[int] = field(default_factory=Counter)
+    status: dict[int, m.AgentStatus] = field(default_factory=dict)
+    ekf_sq: dict[int, list[float]] = field(default_factory=lambda: defaultdict(list))
+    acoustic: m.AcousticStats | None = None
+    sim: m.SimStats | None = None
+    locked_at: dict[int, tuple[float, int]] = field(default_factory=dict)  # target -> (t, by)
+
+    def on_clock(self, c: m.Clock) -> None:
+        self.t = max(self.t, c.t)
+
+    def on_truth(self, tr: m.Truth) -> None:
+        last = self.truth.get(tr.id)
+        if last is not None:
+            self.path_m[tr.id] += math.dist(last.position_m, tr.position_m)
+        self.truth[tr.id] = tr
+        track = self.truth_track[tr.id]
+        if not track.t or tr.t >= track.t[-1] + TRACK_PERIOD_S - 1e-6:
+            track.t.append(tr.t)
+            track.xyz.append(tr.position_m)
+
+    def on_status(self, st: m.AgentStatus) -> None:
+        self.status[st.id] = st
+        self.stages[st.id].append((st.t, st.stage))
+        self.ekf_track[st.id].t.append(st.t)
+        self.ekf_track[st.id].xyz.append(st.position_m)
+        tr = self.truth.get(st.id)
+        if tr is not None and st.t > EKF_SETTLE_S:
+            self.ekf_sq[st.id].append(math.dist(tr.position_m, st.position_m) ** 2)
+
+    def on_acoustic(self, stats: m.AcousticStats) -> None:
+        self.acoustic = stats
+
+    def on_sim(self, stats: m.SimStats) -> None:
+        self.sim = stats
+
+    def on_tx(self, tx: m.AcousticTx) -> None:
+        try:
+            frame = decode(tx.frame, self.key)
+        except FrameError:
+            return
+        if not isinstance(frame, Locked):
+            return
+        # judged where the robot truly is: the position it reports is its EKF's estimate
+        where = self.truth.get(tx.src)
+        if where is None:
+            return
+        reach = radius_for(self.sc.signal.lock, self.sc.signal) + LOCK_MARGIN_M
+        for k, target in enumerate(self.sc.targets):
+            if k not in self.locked_at and math.dist(where.position_m, target.position_m) <= reach:
+                self.locked_at[k] = (tx.t, frame.src)
+
+    @property
+    def all_locked(self) -> bool:
+        return len(self.locked_at) == len(self.sc.targets)
