@@ -75,18 +75,24 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     zenoh.init_log_from_env_or("error")
     try:
-        can_log = can.Logger(args.can_log) if args.can_log else None
-    except (OSError, ValueError) as exc:  # python-can: ValueError for an unknown suffix
-        print(f"error: --can-log {args.can_log}: {exc}", file=sys.stderr)
+        session = zenoh_config.open_session(cfg_z)
+    except zenoh_config.ZenohConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     try:
         mav = None if args.gcs == "none" else MavlinkIO(args.gcs, args.id, key)
     except Exception as exc:  # pymavlink raises OSError or its own errors for a bad URL
         print(f"error: --gcs {args.gcs}: {exc}", file=sys.stderr)
-        if can_log:
-            can_log.stop()
+        session.close()
         return 2
-    session = zenoh.open(cfg_z)
+    try:
+        can_log = can.Logger(args.can_log) if args.can_log else None
+    except (OSError, ValueError) as exc:  # python-can: ValueError for an unknown suffix
+        print(f"error: --can-log {args.can_log}: {exc}", file=sys.stderr)
+        if mav:
+            mav.close()
+        session.close()
+        return 2
     bus = open_bus(args.id, session=session)
     action = Action.HOLD if args.gcs_loss == "hold" else Action.SURFACE
     agent = Agent(

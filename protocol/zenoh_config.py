@@ -1,9 +1,19 @@
 """Zenoh session configuration shared by every process (DESIGN.md §5 and §8).
 
-Peer mode over TCP on loopback; multicast scouting is always off, so nothing is ever
-sent to a multicast group on a real interface. Peers find each other through one
-well-known endpoint (the sim bridge listens on it by default) and Zenoh's gossip over
-the links that exist. A second host joins by connecting to an endpoint it can reach.
+Multicast scouting is always off, so nothing is ever sent to a multicast group on a real
+interface; every session is told the endpoint it connects to. Three modes:
+
+- ``peer`` (the default): TCP on loopback. Peers find each other through one well-known
+  endpoint (the sim bridge listens on it by default) and Zenoh's gossip over the links
+  that exist. Peers do not route for each other, so each also listens on a free loopback
+  port and gossip tells the others where: the mesh is complete. One host only.
+- ``router``: the session forwards between every session connected to it, so those need
+  not reach each other. Across machines the sim bridge runs as the router and listens on
+  an address the other hosts can reach.
+- ``client``: one link, to the router (or a peer) it connects to; it listens on nothing
+  unless told to, since it needs no inbound link. A client waits up to
+  ``CLIENT_CONNECT_TIMEOUT_MS`` at start for that link (Zenoh's own default is to fail
+  at once), then the open fails.
 """
 
 from __future__ import annotations
@@ -14,58 +24,97 @@ from collections.abc import Sequence
 from typing import Any
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
-# Peers do not route for each other, so every process also listens (on a free loopback
-# port unless told otherwise) and gossip tells the others where: the mesh is complete.
+# Peers do not route for each other, so every peer also listens (on a free loopback port
+# unless told otherwise) and gossip tells the others where: the mesh is complete.
 EPHEMERAL_ENDPOINT = "tcp/127.0.0.1:0"
+MODES = ("peer", "client", "router")
+DEFAULT_MODE = "peer"
+# A client started a little before its router still gets in (Zenoh retries the link at
+# 1, 2, 4 s); the bound keeps a process that is told to stop from hanging in the open.
+CLIENT_CONNECT_TIMEOUT_MS = 10_000
 
 
 class ZenohConfigError(ValueError):
-    """A Zenoh config file or endpoint that cannot be used."""
+    """A Zenoh config file, endpoint or mode that cannot be used."""
+
+
+def _check_mode(mode: str) -> None:
+    if mode not in MODES:
+        raise ZenohConfigError(f"zenoh mode {mode!r} is not one of {', '.join(MODES)}")
 
 
 def config_dict(
     connect: Sequence[str] = (DEFAULT_ENDPOINT,),
     listen: Sequence[str] = (),
-    mode: str = "peer",
+    mode: str = DEFAULT_MODE,
 ) -> dict[str, Any]:
     """The project's Zenoh config as a plain dict (also the shape of a json5 file)."""
+    _check_mode(mode)
     for ep in (*connect, *listen):
         if "/" not in ep:
             raise ZenohConfigError(f"zenoh endpoint {ep!r} is not of the form proto/address")
-    return {
+    if mode == "client" and not connect:
+        raise ZenohConfigError("a zenoh client needs an endpoint to connect to (--connect)")
+    d: dict[str, Any] = {
         "mode": mode,
         "connect": {"endpoints": list(connect)},
         "listen": {"endpoints": list(listen)},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
     }
+    if mode == "client":
+        d["connect"]["timeout_ms"] = CLIENT_CONNECT_TIMEOUT_MS
+    return d
+
+
+def default_listen(mode: str, *, hub: bool = False) -> list[str]:
+    """Where a process listens when not told: a hub (the sim bridge) on DEFAULT_ENDPOINT,
+    any other peer or router on a free loopback port, a client nowhere."""
+    _check_mode(mode)
+    if mode == "client":
+        return []
+    return [DEFAULT_ENDPOINT if hub else EPHEMERAL_ENDPOINT]
 
 
 def make_config(
     config_file: str | os.PathLike[str] | None = None,
     connect: Sequence[str] | None = None,
     listen: Sequence[str] | None = None,
+    mode: str | None = None,
 ) -> Any:
     """A ``zenoh.Config``: from a json5 file or from endpoints; multicast scouting off.
 
-    Endpoints given here override the file's. Without either, the process connects to
-    DEFAULT_ENDPOINT and listens on a free loopback port.
+    Endpoints and a mode given here override the file's. Without a file the mode is
+    ``peer`` unless given; without endpoints the process connects to DEFAULT_ENDPOINT and
+    listens as ``default_listen`` says.
     """
     import zenoh  # imported here so that protocol/ stays importable without a session
 
+    if mode is not None:
+        _check_mode(mode)
     if config_file is not None:
         try:
             cfg = zenoh.Config.from_file(os.fspath(config_file))
         except Exception as exc:  # zenoh raises its own ZError for parse problems
             raise ZenohConfigError(f"{config_file}: not a usable Zenoh config ({exc})") from None
         cfg.insert_json5("scouting/multicast/enabled", "false")
-        if connect is not None:
-            cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
-        if listen is not None:
-            cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        try:
+            if mode is not None:
+                cfg.insert_json5("mode", json.dumps(mode))
+            if connect is not None:
+                cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+            if listen is not None:
+                cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        except Exception as exc:
+            raise ZenohConfigError(f"{config_file}: zenoh rejected an override: {exc}") from None
+        file_mode = json.loads(cfg.get_json("mode"))
+        if file_mode == "client" and json.loads(cfg.get_json("connect/timeout_ms")) is None:
+            cfg.insert_json5("connect/timeout_ms", str(CLIENT_CONNECT_TIMEOUT_MS))
         return cfg
+    mode = DEFAULT_MODE if mode is None else mode
     d = config_dict(
         connect=(DEFAULT_ENDPOINT,) if connect is None else connect,
-        listen=(EPHEMERAL_ENDPOINT,) if listen is None else listen,
+        listen=default_listen(mode) if listen is None else listen,
+        mode=mode,
     )
     try:
         return zenoh.Config.from_json5(json.dumps(d))
@@ -81,6 +130,12 @@ def add_arguments(parser: Any, *, hub: bool = False) -> None:
     listen_default = DEFAULT_ENDPOINT if hub else f"{EPHEMERAL_ENDPOINT} (a free port)"
     g.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh json5 config file")
     g.add_argument(
+        "--mode",
+        choices=MODES,
+        help=f"Zenoh mode (default: the file's, else {DEFAULT_MODE}); across machines the "
+        "sim is the router and remote processes are clients",
+    )
+    g.add_argument(
         "--connect",
         metavar="ENDPOINT",
         action="append",
@@ -90,16 +145,28 @@ def add_arguments(parser: Any, *, hub: bool = False) -> None:
         "--listen",
         metavar="ENDPOINT",
         action="append",
-        help=f"listen on this endpoint, repeatable (default: {listen_default})",
+        help=f"listen on this endpoint, repeatable (default: {listen_default}; none for a client)",
     )
 
 
 def config_from_args(args: Any, *, hub: bool = False) -> Any:
     """The ``zenoh.Config`` for parsed ``add_arguments`` flags."""
-    connect, listen = args.connect, args.listen
+    connect, listen, mode = args.connect, args.listen, args.mode
     if args.zenoh_config is None:
-        connect = connect if connect is not None else ([] if hub else [DEFAULT_ENDPOINT])
-        listen = (
-            listen if listen is not None else ([DEFAULT_ENDPOINT] if hub else [EPHEMERAL_ENDPOINT])
-        )
-    return make_config(args.zenoh_config, connect=connect, listen=listen)
+        mode = DEFAULT_MODE if mode is None else mode
+        if connect is None:
+            connect = [] if hub else [DEFAULT_ENDPOINT]
+        if listen is None:
+            listen = default_listen(mode, hub=hub)
+    return make_config(args.zenoh_config, connect=connect, listen=listen, mode=mode)
+
+
+def open_session(cfg: Any) -> Any:
+    """``zenoh.open``, with Zenoh's own error (an endpoint taken, a router not reachable)
+    turned into a ZenohConfigError that says so."""
+    import zenoh
+
+    try:
+        return zenoh.open(cfg)
+    except Exception as exc:  # zenoh raises its own ZError
+        raise ZenohConfigError(f"cannot open the Zenoh session: {exc}") from None

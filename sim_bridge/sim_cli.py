@@ -75,9 +75,9 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     zenoh.init_log_from_env_or("error")
     try:
-        session = zenoh.open(cfg)
-    except Exception as exc:  # zenoh's own error type, e.g. the endpoint is taken
-        print(f"error: cannot open the Zenoh session: {exc}", file=sys.stderr)
+        session = zenoh_config.open_session(cfg)
+    except zenoh_config.ZenohConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     buses = {}
     try:

@@ -46,7 +46,11 @@ def run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     zenoh.init_log_from_env_or("error")
-    session = zenoh.open(cfg)
+    try:
+        session = zenoh_config.open_session(cfg)
+    except zenoh_config.ZenohConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     channel = AcousticChannel.from_scenario(sc, sc.seed if args.seed is None else args.seed)
     emu = AcousticEmulator(sc, session, channel)
     log = logging.getLogger("asr.acoustic")
