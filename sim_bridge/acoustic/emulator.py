@@ -133,7 +133,16 @@ class AcousticEmulator:
         deadline = time.monotonic() + self.wait_s
         while any(self.tx_seen[i] < self.tx_acked[i] for i in self.ids):
             if time.monotonic() >= deadline:
+                # Frames that never came (sent before we subscribed, or by an agent since
+                # restarted with its count at zero) are written off, or every later tick
+                # would wait for them too.
                 self.counters["lockstep_tx_timeouts"] += 1
+                for i in self.ids:
+                    if self.tx_seen[i] < self.tx_acked[i]:
+                        self.counters["lockstep_tx_written_off"] += (
+                            self.tx_acked[i] - self.tx_seen[i]
+                        )
+                        self.tx_seen[i] = self.tx_acked[i]
                 return
             time.sleep(0.0002)
 
