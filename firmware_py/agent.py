@@ -171,6 +171,7 @@ class Agent:
         finally:
             self._stop.set()
             self._disable_thrusters()
+            self._publish_status(self.clock.t)  # the final counters, for the report
 
     def close(self) -> None:
         self._stop.set()

@@ -198,6 +198,9 @@ class SimBridge:
                 stop.wait(delay)
             if self.opts.lockstep and not self._wait_barrier(stop):
                 break
+        for rid, bus in self.buses.items():  # the frames sent as the agents stopped
+            self._can_in(rid, bus)
+        self._status()  # the final counters, for the report
 
     def _wait_barrier(self, stop: threading.Event) -> bool:
         n_dropped = len(self.barrier.dropped)

@@ -6,14 +6,13 @@ import json
 import subprocess
 import sys
 
-import pytest
+import can
 from conftest import small_scenario
 
 # one robot 4 m from the target: it notices at once and locks alone
 NEAR = small_scenario("[[robots]]\nid = 1\nposition_m = [42.0, 53.0, 14.0]\n")
 
 
-@pytest.mark.slow  # 9 s usually, but twice over 100 s for a reason not yet found
 def test_mission_runs_every_process_and_reports_the_lock(tmp_path):
     sc = tmp_path / "near.toml"
     sc.write_text(NEAR)
@@ -37,3 +36,16 @@ def test_mission_runs_every_process_and_reports_the_lock(tmp_path):
     assert robot["path_length_m"] > 0
     assert all(code == 0 for code in report["processes"].values()), report["processes"]
     assert (out / "mission.tlog").stat().st_size > 0
+    # the robot's CAN log reads back with python-can: set-points out, ESC status in
+    frames = list(can.LogReader(out / "can" / "robot1.log"))
+    sent = [f for f in frames if not f.is_rx]
+    # the report has the last 1 Hz status; the log goes on to the end (and the goodbye)
+    assert 0 <= len(sent) - robot["can"]["sent_by_agent"] <= 50 * 4 + 4
+    assert any(f.is_rx for f in frames)
+    # none lost, but for what was in flight as the agent stopped: its last run and goodbye
+    assert 0 <= robot["can"]["sent_by_agent"] - robot["can"]["taken_by_esc"] <= 2 * 5
+    assert robot["mavlink"]["received_by_gcs"] > 0 and robot["mavlink"]["agent_received"]["signed"]
+    for name in ("tracks_3d", "top_view", "stage_timeline", "link_stats"):
+        assert (out / "plots" / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    trace = json.loads((out / "trace.json").read_text())
+    assert len(trace["robots"]["1"]["truth"]["t"]) > 10
