@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test test-slow test-faults lint bench study
+.PHONY: mission test test-slow test-faults lint bench study
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -26,6 +26,9 @@ test-faults: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m bench
+
+mission: $(STAMP)
+	$(VENV)/bin/asr-swarm mission --scenario scenarios/paper.toml --out out/mission
 
 study: $(STAMP)
 	$(VENV)/bin/asr-swarm study --scenario scenarios/paper.toml \

@@ -51,6 +51,13 @@ def run(args: argparse.Namespace) -> int:
     except ValueError:
         print(f"error: --speedup must be a positive number, got {args.speedup}", file=sys.stderr)
         return 2
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(
+            f"error: --out {args.out}: cannot make the directory ({exc.strerror})", file=sys.stderr
+        )
+        return 2
     from sim_bridge.mission import Mission
 
     stop = threading.Event()

@@ -7,7 +7,8 @@ import subprocess
 import sys
 
 import can
-from conftest import small_scenario
+import pytest
+from conftest import SCENARIOS, small_scenario
 
 # one robot 4 m from the target: it notices at once and locks alone
 NEAR = small_scenario("[[robots]]\nid = 1\nposition_m = [42.0, 53.0, 14.0]\n")
@@ -49,3 +50,26 @@ def test_mission_runs_every_process_and_reports_the_lock(tmp_path):
         assert (out / "plots" / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     trace = json.loads((out / "trace.json").read_text())
     assert len(trace["robots"]["1"]["truth"]["t"]) > 10
+
+
+@pytest.mark.parametrize(
+    ("flags", "says"),
+    [
+        (["--scenario", "nope.toml", "--out", "{tmp}"], "nope.toml: cannot read scenario"),
+        (["--speedup", "-2", "--out", "{tmp}"], "--speedup must be a positive number"),
+        (["--speedup", "fast", "--out", "{tmp}"], "--speedup must be a positive number"),
+        (["--key", "{tmp}/no.key", "--out", "{tmp}"], "cannot read key file"),
+        (["--out", "/proc/no/such"], "--out /proc/no/such: cannot make the directory"),
+        (["--lockstep", "--speedup", "2", "--out", "{tmp}"], "not allowed with argument"),
+    ],
+)
+def test_bad_input_is_one_line_and_status_2(tmp_path, flags, says):
+    args = [a.replace("{tmp}", str(tmp_path)) for a in flags]
+    if "--scenario" not in args:
+        args += ["--scenario", str(SCENARIOS / "paper.toml")]
+    r = subprocess.run(
+        [sys.executable, "-m", "asr_swarm", "mission", *args], capture_output=True, text=True
+    )
+    assert r.returncode == 2
+    assert says in r.stderr and r.stderr.count("error:") == 1, r.stderr
+    assert not (tmp_path / "report.json").exists()

@@ -1,0 +1,30 @@
+"""The README's first command: the paper mission end to end, every process (2 to 4 min)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from conftest import SCENARIOS
+
+
+@pytest.mark.slow
+def test_the_paper_mission_locks_both_targets(tmp_path):
+    out = tmp_path / "mission"
+    r = subprocess.run(
+        [sys.executable, "-m", "asr_swarm", "mission", "--scenario",
+         str(SCENARIOS / "paper.toml"), "--out", str(out)],
+        capture_output=True, text=True, timeout=1200,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["all_locked"] and len(rep["targets"]) == 2
+    assert set(rep["processes"].values()) == {0}
+    assert rep["lockstep_dropped"] == []
+    for rid, robot in rep["robots"].items():
+        assert robot["ekf_error_rms_m"] < 2.0, rid
+        assert robot["loops"]["fast"]["overruns"] == 0, rid
+        assert robot["can"]["drops"] == {"fault": 0}, rid
+    assert rep["acoustic"]["outcomes"]["delivered"] > 0
