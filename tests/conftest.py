@@ -1,4 +1,6 @@
 import socket
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -26,3 +28,19 @@ def small_scenario(robots: str, extra: str = "") -> str:
 
 
 ONE_ROBOT = small_scenario("[[robots]]\nid = 1\nposition_m = [50.0, 50.0, 20.0]\n")
+
+
+def robots_toml(*positions: tuple[float, float, float]) -> str:
+    """[[robots]] tables with ids 1, 2, ... at these positions."""
+    return "".join(
+        f"\n[[robots]]\nid = {i}\nposition_m = {list(p)}\n" for i, p in enumerate(positions, 1)
+    )
+
+
+def run_mission(scenario: Path, out: Path, timeout: float = 600) -> subprocess.CompletedProcess:
+    """``asr-swarm mission`` as a user runs it, in lockstep (the default)."""
+    return subprocess.run(
+        [sys.executable, "-m", "asr_swarm", "mission", "--scenario", str(scenario),
+         "--out", str(out)],
+        capture_output=True, text=True, timeout=timeout,
+    )  # fmt: skip

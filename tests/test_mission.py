@@ -8,22 +8,17 @@ import sys
 
 import can
 import pytest
-from conftest import SCENARIOS, small_scenario
+from conftest import SCENARIOS, robots_toml, run_mission, small_scenario
 
 # one robot 4 m from the target: it notices at once and locks alone
-NEAR = small_scenario("[[robots]]\nid = 1\nposition_m = [42.0, 53.0, 14.0]\n")
+NEAR = small_scenario(robots_toml((42.0, 53.0, 14.0)))
 
 
 def test_mission_runs_every_process_and_reports_the_lock(tmp_path):
     sc = tmp_path / "near.toml"
     sc.write_text(NEAR)
     out = tmp_path / "mission"
-    r = subprocess.run(
-        [sys.executable, "-m", "asr_swarm", "mission", "--scenario", str(sc), "--out", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    r = run_mission(sc, out, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "locked at" in r.stdout
     report = json.loads((out / "report.json").read_text())

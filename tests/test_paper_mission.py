@@ -3,21 +3,15 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
-from conftest import SCENARIOS
+from conftest import SCENARIOS, run_mission
 
 
 @pytest.mark.slow
 def test_the_paper_mission_locks_both_targets(tmp_path):
     out = tmp_path / "mission"
-    r = subprocess.run(
-        [sys.executable, "-m", "asr_swarm", "mission", "--scenario",
-         str(SCENARIOS / "paper.toml"), "--out", str(out)],
-        capture_output=True, text=True, timeout=1200,
-    )  # fmt: skip
+    r = run_mission(SCENARIOS / "paper.toml", out, timeout=1200)
     assert r.returncode == 0, r.stdout + r.stderr
     rep = json.loads((out / "report.json").read_text())
     assert rep["all_locked"] and len(rep["targets"]) == 2
