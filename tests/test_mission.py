@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 
 import can
 import pytest
@@ -68,3 +70,28 @@ def test_bad_input_is_one_line_and_status_2(tmp_path, flags, says):
     assert r.returncode == 2
     assert says in r.stderr and r.stderr.count("error:") == 1, r.stderr
     assert not (tmp_path / "report.json").exists()
+
+
+def test_ctrl_c_stops_every_process_and_still_reports(tmp_path):
+    sc = tmp_path / "away.toml"
+    sc.write_text(small_scenario(robots_toml((90.0, 10.0, 80.0), (95.0, 15.0, 85.0))))
+    out = tmp_path / "mission"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "asr_swarm", "mission", "--scenario", str(sc), "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while not list((out / "can").glob("robot*.log")) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    time.sleep(3.0)  # the agents are up and the sim is stepping
+    p.send_signal(signal.SIGINT)
+    stdout, stderr = p.communicate(timeout=60)
+    assert p.returncode == 1, stdout + stderr  # stopped before any target was locked
+    assert "not locked" in stdout
+    report = json.loads((out / "report.json").read_text())
+    assert not report["all_locked"] and report["sim_time_s"] > 0
+    assert set(report["processes"].values()) == {0}, report["processes"]
+    left = subprocess.run(["pgrep", "-f", str(sc)], capture_output=True, text=True).stdout
+    assert not left.strip(), f"processes left behind: {left}"
