@@ -9,21 +9,14 @@ overruns, slips, CPU time per run) and each robot's EKF position error against t
 from __future__ import annotations
 
 import argparse
-import subprocess
-import sys
 import time
-from collections import defaultdict
-from pathlib import Path
 
 import numpy as np
-import zenoh
 
+from bench.mission_procs import PAPER, Mesh, Procs, exit_on_sigterm, start_swarm
 from protocol import messages as m
 from protocol import topics as T
-from protocol.zenoh_config import make_config
 from sim_bridge.mission import free_port
-
-ROOT = Path(__file__).resolve().parent.parent
 
 
 def _at(truth: list[m.Truth], times: np.ndarray, t: float) -> tuple[float, float, float]:
@@ -35,36 +28,13 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="python -m bench.bench_agents")
     p.add_argument("--seconds", type=float, default=60.0)
     args = p.parse_args(argv)
-    sc = str(ROOT / "scenarios" / "paper.toml")
+    exit_on_sigterm()
     ep = f"tcp/127.0.0.1:{free_port()}"
-    cmd = [sys.executable, "-m", "asr_swarm"]
-    quiet = ["--log-level", "WARNING"]
-    procs = [subprocess.Popen([*cmd, "sim", "--scenario", sc, "--listen", ep, *quiet])]
-    emu = [*cmd, "acoustic", "--scenario", sc, "--connect", ep, *quiet]
-    procs.append(subprocess.Popen(emu, stdout=subprocess.DEVNULL))
-    for rid in range(1, 7):
-        agent = [*cmd, "agent", "--scenario", sc, "--id", str(rid), "--connect", ep]
-        procs.append(subprocess.Popen([*agent, "--gcs", "none", "--autostart", *quiet]))
-    session = zenoh.open(make_config(connect=[ep]))
-    status: dict[int, list[m.AgentStatus]] = defaultdict(list)
-    truth: dict[int, list[m.Truth]] = defaultdict(list)
-
-    def on_status(s: zenoh.Sample) -> None:
-        msg = T.AGENT_STATUS.decode(s.payload.to_bytes())
-        status[msg.id].append(msg)
-
-    def on_truth(s: zenoh.Sample) -> None:
-        msg = T.TRUTH.decode(s.payload.to_bytes())
-        truth[msg.id].append(msg)
-
-    session.declare_subscriber(T.AGENT_STATUS.wildcard(), on_status)
-    session.declare_subscriber(T.TRUTH.wildcard(), on_truth)
-    time.sleep(args.seconds)
-    for pr in procs:
-        pr.terminate()
-    for pr in procs:
-        pr.wait(timeout=20)
-    session.close()
+    with Procs() as procs:
+        start_swarm(procs, PAPER, range(1, 7), ep)
+        with Mesh(ep, (T.AGENT_STATUS, T.TRUTH)) as mesh:
+            time.sleep(args.seconds)
+    status, truth = mesh.by_robot(T.AGENT_STATUS), mesh.by_robot(T.TRUTH)
     last = {rid: s[-1] for rid, s in status.items() if s}
     print(f"{len(last)} agents reporting after {args.seconds:.0f} s of real time\n")
     print("| task | rate (Hz) | lateness p99 (ms), worst robot | max (ms) | overruns | slips "
@@ -83,7 +53,7 @@ def main(argv: list[str] | None = None) -> None:
     print("\n| robot | EKF position error RMS (m) | max (m) | samples |")
     print("|---:|---:|---:|---:|")
     for rid in sorted(status):
-        tr = truth[rid]
+        tr = truth.get(rid)
         if not tr:
             continue
         tt = np.array([x.t for x in tr])
