@@ -200,7 +200,7 @@ class SimBridge:
                 break
         for rid, bus in self.buses.items():  # the frames sent as the agents stopped
             self._can_in(rid, bus)
-        self._status()  # the final counters, for the report
+        self._publish_stats()  # the final counters, for the report (the log has its line)
 
     def _wait_barrier(self, stop: threading.Event) -> bool:
         n_dropped = len(self.barrier.dropped)
@@ -235,7 +235,11 @@ class SimBridge:
             sum(sum(e.bad.values()) for e in self.escs.values()),
             self.rejected,
         )
-        self._stats_pub.put(T.SIM_STATS.encode(self.stats(wall_rtf)))
+        self._publish_stats()
+
+    def _publish_stats(self) -> None:
+        rtf = self.pacer.real_time_factor(time.monotonic(), self.t)
+        self._stats_pub.put(T.SIM_STATS.encode(self.stats(rtf)))
 
     def stats(self, real_time_factor: float) -> m.SimStats:
         """Counters per robot: CAN frames taken and dropped by a fault, the ESC's own."""
