@@ -202,8 +202,11 @@ def _error_counters(ax: Axes, trace: Mapping[str, Any]) -> None:
         return
     x = np.arange(len(ids))
     width = 0.8 / len(ERROR_COUNTERS)
-    for j, (bus, counter) in enumerate(ERROR_COUNTERS):
-        n = [trace.get(bus, {}).get(rid, {}).get(counter, 0) for rid in ids]
+    counts = [[trace.get(bus, {}).get(rid, {}).get(counter, 0) for rid in ids]
+              for bus, counter in ERROR_COUNTERS]  # fmt: skip
+    if not any(map(any, counts)):
+        _no_data(ax, "no CAN or MAVLink drops or errors", keep_axes=True)
+    for j, ((bus, counter), n) in enumerate(zip(ERROR_COUNTERS, counts, strict=True)):
         label = f"{'CAN' if bus == 'can' else 'MAVLink'} {counter}"
         ax.bar(x + (j - (len(ERROR_COUNTERS) - 1) / 2) * width, n, width, label=label,
                color=colormaps["Set1"](j))  # fmt: skip
@@ -318,9 +321,10 @@ def _colour(i: int) -> tuple[float, ...]:
     return colormaps["tab10"](i % 10)
 
 
-def _no_data(ax: Axes, text: str) -> None:
+def _no_data(ax: Axes, text: str, keep_axes: bool = False) -> None:
     ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, color="grey")
-    ax.set_axis_off()
+    if not keep_axes:
+        ax.set_axis_off()
 
 
 def _title(trace: Mapping[str, Any], what: str) -> str:
