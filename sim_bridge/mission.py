@@ -256,6 +256,5 @@ class Mission:
         (self.out / "report.json").write_text(json.dumps(rep, indent=2) + "\n")
         tr = trace(self.watch, facts, rep)
         (self.out / "trace.json").write_text(json.dumps(tr) + "\n")
-        (self.out / "plots").mkdir(exist_ok=True)
         plot_mission(tr, self.out / "plots")
         return rep

@@ -115,7 +115,8 @@ def link_stats(trace: Mapping[str, Any], path: Path) -> None:
 
 
 def plot_mission(trace: Mapping[str, Any], out_dir: Path) -> list[Path]:
-    """Every figure of a mission's trace into out_dir; returns the files written."""
+    """Every figure of a mission's trace into out_dir (made if need be); returns the files."""
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
     files = []
     for name, draw in (
         ("tracks_3d", tracks_3d),
@@ -138,7 +139,7 @@ def _draw_scene(ax: Axes, trace: Mapping[str, Any], dims: int) -> None:
         ax.plot(*ekf[:, :dims].T, color=c, lw=1.2, ls="--")
         ax.plot(*truth[:1, :dims].T, color=c, marker="o", ms=6, mec="k", ls="")
         handles.append(Line2D([], [], color=c, lw=2, label=f"robot {rid}"))
-    for k, tg in enumerate(trace.get("targets", ())):
+    for k, tg in enumerate(trace.get("targets", ()), 1):  # numbered as the user counts
         p = tg["position_m"][:dims]
         locked = tg.get("locked_at_s") is not None
         ax.plot(*np.array(p)[:, None], marker="*", ms=18, mec="k",
@@ -274,7 +275,7 @@ def _events(trace: Mapping[str, Any]) -> list[Event]:
     """(time, label, colour, line style) of every lock, fault and fault end."""
     events = [
         (tg["locked_at_s"], f"target {k}", "k", "-")
-        for k, tg in enumerate(trace.get("targets", ()))
+        for k, tg in enumerate(trace.get("targets", ()), 1)
         if tg.get("locked_at_s") is not None
     ]
     for f in trace.get("faults", ()):
