@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import msgspec
+import zenoh
 
 from protocol import topics as T
 from protocol.mission_key import load_key, write_key
@@ -174,7 +175,8 @@ class Mission:
             self._act(self.actions.pop(0))
         for inj in self.injectors:
             for key, payload in inj.due(t):
-                session.put(key, payload)
+                # block rather than drop under load: each one injected must be one received
+                session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
         self.injectors = [i for i in self.injectors if not i.done]
 
     def _scenario_faults(self) -> list[dict[str, Any]]:
@@ -192,8 +194,6 @@ class Mission:
 
     # ------------------------------------------------------------------ the run
     def run(self, stop: threading.Event, progress: Callable[[Watch], None] | None = None) -> dict:
-        import zenoh
-
         wall0 = time.monotonic()
         session = zenoh.open(make_config(connect=[self.endpoint]))
         subs = _subscribe(session, self.watch)
