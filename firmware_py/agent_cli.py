@@ -60,7 +60,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: --id {args.id}: no robot has that id in {args.scenario}", file=sys.stderr)
         return 2
     import can
-    import zenoh
 
     from firmware_py.agent import Agent
     from firmware_py.config import from_scenario
@@ -73,7 +72,6 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    zenoh.init_log_from_env_or("error")
     try:
         session = zenoh_config.open_session(cfg_z)
     except zenoh_config.ZenohConfigError as exc:

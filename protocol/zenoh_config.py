@@ -162,10 +162,12 @@ def config_from_args(args: Any, *, hub: bool = False) -> Any:
 
 
 def open_session(cfg: Any) -> Any:
-    """``zenoh.open``, with Zenoh's own error (an endpoint taken, a router not reachable)
-    turned into a ZenohConfigError that says so."""
+    """``zenoh.open``, with Zenoh's own log at errors only (``RUST_LOG`` overrides) and its
+    own error (an endpoint taken, a router not reachable) turned into a ZenohConfigError
+    that says so."""
     import zenoh
 
+    zenoh.init_log_from_env_or("error")
     try:
         return zenoh.open(cfg)
     except Exception as exc:  # zenoh raises its own ZError

@@ -65,15 +65,12 @@ def run(args: argparse.Namespace) -> int:
     if args.physics_hz < 200 or args.physics_hz < args.tick_hz:
         print("error: --physics-hz must be at least 200 and at least --tick-hz", file=sys.stderr)
         return 2
-    import zenoh
-
     from protocol.can_bus import describe, open_bus
     from sim_bridge.bridge import BridgeOptions, SimBridge
 
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    zenoh.init_log_from_env_or("error")
     try:
         session = zenoh_config.open_session(cfg)
     except zenoh_config.ZenohConfigError as exc:

@@ -37,15 +37,12 @@ def run(args: argparse.Namespace) -> int:
     if not args.duration > 0:
         print("error: --duration must be positive", file=sys.stderr)
         return 2
-    import zenoh
-
     from sim_bridge.acoustic.channel import AcousticChannel
     from sim_bridge.acoustic.emulator import AcousticEmulator
 
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    zenoh.init_log_from_env_or("error")
     try:
         session = zenoh_config.open_session(cfg)
     except zenoh_config.ZenohConfigError as exc:
