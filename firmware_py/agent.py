@@ -483,7 +483,7 @@ class Agent:
         counters.update({f"mesh_rejected_{k}": v for k, v in self.mesh.rejected.items()})
         counters.update({f"failsafe_{k}": v for k, v in self.failsafes.counts().items()})
         if self.mav:
-            counters.update({f"mavlink_{k}": v for k, v in self.mav.commands.items()})
+            counters.update({f"mavlink_command_{k}": v for k, v in self.mav.commands.items()})
             counters.update({f"mavlink_rx_{k}": v for k, v in self.mav.received().items()})
             counters["mavlink_sent"] = sum(self.mav.sent.values())
         est = tuple(float(v) for v in self.ekf.position)

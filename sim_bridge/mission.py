@@ -29,8 +29,8 @@ import zenoh
 
 from protocol import topics as T
 from protocol.mission_key import load_key, write_key
-from protocol.scenario import Scenario
-from protocol.zenoh_config import make_config
+from protocol.scenario import LAUNCHER_FAULTS, Scenario
+from protocol.zenoh_config import make_config, open_session
 from sim_bridge.mission_faults import Action, Injector, schedule
 from sim_bridge.mission_report import RobotFacts, RunFacts, report, trace
 from sim_bridge.mission_watch import Watch
@@ -91,8 +91,9 @@ class Mission:
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.mav_port = free_port(socket.SOCK_DGRAM)
         self.actions = schedule(sc.faults)
-        self.injectors: list[Injector] = []
+        self.injecting: list[Injector] = []  # the mesh faults still in their window
         self.faults: list[dict[str, Any]] = []  # what was done, for the report
+        self.injected: list[tuple[dict[str, Any], Injector]] = []  # their records
 
     # ------------------------------------------------------------------ processes
     def _start(self, name: str, *args: str) -> None:
@@ -164,27 +165,26 @@ class Mission:
             return  # reported with its stop
         else:
             inj = Injector(f, self.sc.seed)
-            self.injectors.append(inj)
+            self.injecting.append(inj)
+            self.injected.append((done, inj))
             done["until_s"] = round(inj.until_s, 3)
-            done["injector"] = inj  # replaced by its count when the report is made
         self.faults.append(done)
 
     def _faults_due(self, session: Any) -> None:
         t = self.watch.t
         while self.actions and self.actions[0].at_s <= t:
             self._act(self.actions.pop(0))
-        for inj in self.injectors:
+        for inj in self.injecting:
             for key, payload in inj.due(t):
                 # block rather than drop under load: each one injected must be one received
                 session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
-        self.injectors = [i for i in self.injectors if not i.done]
+        self.injecting = [i for i in self.injecting if not i.done]
 
     def _scenario_faults(self) -> list[dict[str, Any]]:
         """The faults the sim and the emulator carry out, as the scenario times them."""
-        launcher = {id(a.fault) for a in schedule(self.sc.faults)}
         out = []
         for f in self.sc.faults:
-            if id(f) in launcher or f.at_s > self.watch.t:
+            if isinstance(f, LAUNCHER_FAULTS) or f.at_s > self.watch.t:
                 continue
             d = msgspec.to_builtins(f)
             if "duration_s" in d:
@@ -195,7 +195,7 @@ class Mission:
     # ------------------------------------------------------------------ the run
     def run(self, stop: threading.Event, progress: Callable[[Watch], None] | None = None) -> dict:
         wall0 = time.monotonic()
-        session = zenoh.open(make_config(connect=[self.endpoint]))
+        session = open_session(make_config(connect=[self.endpoint]))
         subs = _subscribe(session, self.watch)
         self.start()
         w = self.watch
@@ -240,9 +240,8 @@ class Mission:
         """Write report.json, trace.json and the plots; return the report."""
         from sim_bridge.mission_plots import plot_mission
 
-        for f in self.faults:
-            if "injector" in f:
-                f["injected"] = f.pop("injector").sent
+        for record, inj in self.injected:
+            record["injected"] = inj.sent
         gcs_path = self.out / "gcs" / "report.json"
         facts = RunFacts(
             wall_s=wall_s,

@@ -68,11 +68,7 @@ def _mavlink(agent: Mapping[str, int], gcs_robot: Mapping[str, Any] | None) -> d
         "sent_by_agent": agent.get("mavlink_sent", 0),
         "received_by_gcs": gcs_robot.get("received", 0),
         "agent_received": _prefixed(agent, "mavlink_rx_"),
-        "commands": {
-            k: n
-            for k, n in _prefixed(agent, "mavlink_").items()
-            if k == "accepted" or k.startswith("refused")
-        },
+        "commands": _prefixed(agent, "mavlink_command_"),
         "drops": {"sequence_gap": gcs_robot.get("missed", 0)},
         "gcs_final_link": gcs_robot.get("final_link"),
     }
