@@ -23,6 +23,7 @@ from protocol import mavlink as mp
 from protocol.mavlink_link import Link, open_link, send_command
 
 HEARTBEAT_PERIOD_S = 1.0
+GREET = ("appeared", "back")  # the events that send a heartbeat out of turn
 
 
 class Station:
@@ -80,10 +81,13 @@ class Station:
             while not self._lines.empty():
                 events.append(self._command(t, self._lines.get()))
             beat = t >= next_beat
-            if beat:
-                next_beat = t + HEARTBEAT_PERIOD_S
+            # a robot just heard (or heard again) hears the station at once, not up to a
+            # second later: its ground-station failsafe only arms once it has
+            if beat or any(ev.kind in GREET for ev in events):
                 self.link.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0,
                                              mav.MAV_STATE_ACTIVE)  # fmt: skip
+            if beat:
+                next_beat = t + HEARTBEAT_PERIOD_S
                 events += self.monitor.tick(t)
                 if self.tlog:
                     self.tlog.flush()

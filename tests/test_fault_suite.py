@@ -133,8 +133,9 @@ def test_corrupted_and_forged_mesh_frames_are_rejected_and_counted(tmp_path):
 def test_ground_station_loss_trips_the_failsafe_and_it_clears(tmp_path):
     # nobody is near the target: the mission runs to its limit, past the station's return
     text = small_scenario(AWAY).replace("max_time_s = 3600.0", "max_time_s = 60.0")
-    rep = mission(tmp_path, text + fault("gcs_loss", 2.0, duration_s=30.0), locked=False)
+    # from 8 s: every robot has heard the station by then (its failsafe arms only once it has)
+    rep = mission(tmp_path, text + fault("gcs_loss", 8.0, duration_s=30.0), locked=False)
     for r in rep["robots"].values():
-        assert r["failsafes"]["gcs_lost"] == 1
+        assert r["failsafes"].get("gcs_lost") == 1, (r["failsafes"], r["mavlink"])
         assert r["counters"]["failsafe_gcs_lost_cleared"] == 1
         assert r["mavlink"]["gcs_final_link"] == "up"
