@@ -3,14 +3,22 @@
 Each subcommand lives in its own module with ``configure(parser)`` and ``run(args)``;
 the module is imported only when its subcommand runs, so ``asr-swarm validate`` does
 not pay for Zenoh or matplotlib, and no package imports another it may not (DESIGN.md §2).
+What every command shares is here: ``--log-level``, and bad input (an ``InputError``
+from ``run``) as one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 from collections.abc import Sequence
+
+from protocol.errors import InputError
+
+LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
+LOG_LEVELS = ["DEBUG", "INFO", "WARNING", "ERROR"]
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -46,10 +54,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     module_name, help_text = COMMANDS[name]
     module = importlib.import_module(module_name)
     parser = argparse.ArgumentParser(prog=f"asr-swarm {name}", description=help_text)
+    # before configure, so that a command can change its default with set_defaults
+    parser.add_argument("--log-level", default="INFO", choices=LOG_LEVELS,
+                        help="what goes to stderr (default %(default)s)")  # fmt: skip
     module.configure(parser)
     args = parser.parse_args(rest)
+    logging.basicConfig(level=args.log_level, format=LOG_FORMAT)
     try:
         return int(module.run(args))
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
 

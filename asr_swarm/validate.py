@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
-from protocol.scenario import Scenario, ScenarioError, load_scenario, radius_for
+from protocol.scenario import Scenario, load_scenario, radius_for
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -39,11 +38,6 @@ def summary(sc: Scenario) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Print the summary and return 0, or the one-line error and return 2."""
-    try:
-        sc = load_scenario(args.scenario)
-    except ScenarioError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(summary(sc))
+    """Print the summary and return 0."""
+    print(summary(load_scenario(args.scenario)))
     return 0

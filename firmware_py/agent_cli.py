@@ -3,18 +3,19 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import signal
-import sys
 import threading
 from pathlib import Path
 
 from firmware_py.failsafe import Action
 from firmware_py.search import METHODS
 from protocol import zenoh_config
+from protocol.errors import InputError
 from protocol.mavlink import AGENT_URL
-from protocol.mission_key import KeyFileError, default_key, load_key
-from protocol.scenario import ScenarioError, load_scenario
+from protocol.mission_key import default_key, load_key
+from protocol.scenario import load_scenario
 
 
 def _point(text: str) -> tuple[float, float, float]:
@@ -39,26 +40,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
       help="what the ground-station-loss failsafe does")  # fmt: skip
     a("--can-log", type=Path, metavar="FILE",
       help="record its CAN frames; python-can format by suffix (.log .asc .blf)")  # fmt: skip
-    a("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     zenoh_config.add_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the agent until SIGINT or SIGTERM; 2 with one line on bad input."""
-    logging.basicConfig(
-        level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
-    )
+    """Run the agent until SIGINT or SIGTERM."""
+    sc = load_scenario(args.scenario)
     try:
-        sc = load_scenario(args.scenario)
         sc.robot(args.id)
-        key = load_key(args.key) if args.key else default_key()
-        cfg_z = zenoh_config.config_from_args(args)
-    except (ScenarioError, KeyFileError, zenoh_config.ZenohConfigError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
     except KeyError:
-        print(f"error: --id {args.id}: no robot has that id in {args.scenario}", file=sys.stderr)
-        return 2
+        raise InputError(f"--id {args.id}: no robot has that id in {args.scenario}") from None
+    key = load_key(args.key) if args.key else default_key()
+    cfg_z = zenoh_config.config_from_args(args)
     import can
 
     from firmware_py.agent import Agent
@@ -72,46 +65,37 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    try:
+    with contextlib.ExitStack() as opened:  # closed in reverse: the bus before the mesh
         session = zenoh_config.open_session(cfg_z)
-    except zenoh_config.ZenohConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    try:
-        mav = None if args.gcs == "none" else MavlinkIO(args.gcs, args.id, key)
-    except Exception as exc:  # pymavlink raises OSError or its own errors for a bad URL
-        print(f"error: --gcs {args.gcs}: {exc}", file=sys.stderr)
-        session.close()
-        return 2
-    try:
-        can_log = can.Logger(args.can_log) if args.can_log else None
-    except (OSError, ValueError) as exc:  # python-can: ValueError for an unknown suffix
-        print(f"error: --can-log {args.can_log}: {exc}", file=sys.stderr)
-        if mav:
-            mav.close()
-        session.close()
-        return 2
-    bus = open_bus(args.id, session=session)
-    action = Action.HOLD if args.gcs_loss == "hold" else Action.SURFACE
-    agent = Agent(
-        from_scenario(sc, args.id, key, method=args.method, gcs_loss_action=action),
-        session,
-        bus,
-        mav,
-        autostart=args.autostart or args.goto is not None,
-        goto=args.goto,
-        can_log=can_log,
-    )
-    log.info("robot %d up; CAN %s; MAVLink %s", args.id, describe(bus), args.gcs)
-    try:
+        opened.callback(session.close)
+        mav = None
+        if args.gcs != "none":
+            try:
+                mav = MavlinkIO(args.gcs, args.id, key)
+            except Exception as exc:  # pymavlink raises OSError or its own for a bad URL
+                raise InputError(f"--gcs {args.gcs}: {exc}") from None
+            opened.callback(mav.close)
+        can_log = None
+        if args.can_log:
+            try:
+                can_log = can.Logger(args.can_log)
+            except (OSError, ValueError) as exc:  # python-can: ValueError for a bad suffix
+                raise InputError(f"--can-log {args.can_log}: {exc}") from None
+            opened.callback(can_log.stop)
+        bus = open_bus(args.id, session=session)
+        opened.callback(bus.shutdown)
+        action = Action.HOLD if args.gcs_loss == "hold" else Action.SURFACE
+        agent = Agent(
+            from_scenario(sc, args.id, key, method=args.method, gcs_loss_action=action),
+            session,
+            bus,
+            mav,
+            autostart=args.autostart or args.goto is not None,
+            goto=args.goto,
+            can_log=can_log,
+        )
+        opened.callback(agent.close)
+        log.info("robot %d up; CAN %s; MAVLink %s", args.id, describe(bus), args.gcs)
         agent.run(stop)
-    finally:
-        agent.close()
-        bus.shutdown()
-        if can_log:
-            can_log.stop()
-        if mav:
-            mav.close()
-        session.close()
     log.info("robot %d stopped", args.id)
     return 0

@@ -16,14 +16,16 @@ import threading
 import time
 from typing import Any
 
+from protocol.errors import InputError
 from protocol.mavlink import GCS_URL
-from protocol.mission_key import KeyFileError, default_key, load_key
+from protocol.mission_key import default_key, load_key
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Declare the command's arguments."""
     # a bad flag gets one line ("asr-swarm gcs: error: ..."), not the usage block too
     parser.print_usage = lambda file=None: None  # type: ignore[method-assign]
+    parser.set_defaults(log_level="WARNING")  # the terminal view owns the screen
     a = parser.add_argument
     a("--listen", default=GCS_URL, metavar="URL", help=f"MAVLink in (default {GCS_URL})")
     a("--key", metavar="FILE", help="mission key (32 bytes or 64 hex digits); default: dev key")
@@ -54,22 +56,16 @@ def _read_stdin(submit: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run until SIGINT, SIGTERM, ``quit`` or ``--duration``; 2 with one line on bad input."""
+    """Run until SIGINT, SIGTERM, ``quit`` or ``--duration``."""
     if args.duration is not None and not args.duration > 0:
-        print(f"error: --duration must be > 0, got {args.duration}", file=sys.stderr)
-        return 2
-    try:
-        key = load_key(args.key) if args.key else default_key()
-    except KeyFileError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        raise InputError(f"--duration must be > 0, got {args.duration}")
+    key = load_key(args.key) if args.key else default_key()
     from groundstation.station import Station
 
     try:
         station = Station(args.listen, key, args.out, args.tlog, link_id=args.link_id)
     except Exception as exc:  # pymavlink raises OSError, ValueError or its own for bad URLs
-        print(f"error: --listen {args.listen} / --out {args.out}: {exc}", file=sys.stderr)
-        return 2
+        raise InputError(f"--listen {args.listen} / --out {args.out}: {exc}") from None
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: station.stop.set())
     t0 = time.time()

@@ -12,10 +12,12 @@ import os
 import secrets
 from pathlib import Path
 
+from protocol.errors import InputError
+
 KEY_BYTES = 32
 
 
-class KeyFileError(ValueError):
+class KeyFileError(InputError):
     """A key file that is missing or is not 32 bytes / 64 hex digits."""
 
 

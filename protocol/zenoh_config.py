@@ -23,6 +23,8 @@ import os
 from collections.abc import Sequence
 from typing import Any
 
+from protocol.errors import InputError
+
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 # Peers do not route for each other, so every peer also listens (on a free loopback port
 # unless told otherwise) and gossip tells the others where: the mesh is complete.
@@ -34,7 +36,7 @@ DEFAULT_MODE = "peer"
 CLIENT_CONNECT_TIMEOUT_MS = 10_000
 
 
-class ZenohConfigError(ValueError):
+class ZenohConfigError(InputError):
     """A Zenoh config file, endpoint or mode that cannot be used."""
 
 

@@ -11,8 +11,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from protocol.acoustic import Stage
-from protocol.mission_key import KeyFileError, load_key
-from protocol.scenario import ScenarioError, load_scenario
+from protocol.errors import InputError
+from protocol.mission_key import load_key
+from protocol.scenario import load_scenario
 
 if TYPE_CHECKING:
     from sim_bridge.mission_watch import Watch
@@ -37,27 +38,24 @@ def _progress(w: Watch) -> None:
     print(f"\rt={w.t:7.1f} s{rtf}  {locked}  robots: {text:<48}", end="", file=sys.stderr)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run the mission; 0 when every target was locked, 1 when not, 2 on bad input."""
+def _positive(text: str) -> bool:
     try:
-        sc = load_scenario(args.scenario)
-        if args.key:
-            load_key(args.key)
-        if args.speedup is not None and not float(args.speedup) > 0:
-            raise ValueError
-    except (ScenarioError, KeyFileError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return float(text) > 0
     except ValueError:
-        print(f"error: --speedup must be a positive number, got {args.speedup}", file=sys.stderr)
-        return 2
+        return False
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the mission; 0 when every target was locked, 1 when not."""
+    sc = load_scenario(args.scenario)
+    if args.key:
+        load_key(args.key)
+    if args.speedup is not None and not _positive(args.speedup):
+        raise InputError(f"--speedup must be a positive number, got {args.speedup}")
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        print(
-            f"error: --out {args.out}: cannot make the directory ({exc.strerror})", file=sys.stderr
-        )
-        return 2
+        raise InputError(f"--out {args.out}: cannot make the directory ({exc.strerror})") from None
     from sim_bridge.mission import Mission
 
     stop = threading.Event()

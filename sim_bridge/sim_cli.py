@@ -6,11 +6,11 @@ import argparse
 import logging
 import math
 import signal
-import sys
 import threading
 
 from protocol import zenoh_config
-from protocol.scenario import ScenarioError, load_scenario
+from protocol.errors import InputError
+from protocol.scenario import load_scenario
 
 
 def _speedup(text: str) -> float:
@@ -47,35 +47,22 @@ def configure(parser: argparse.ArgumentParser) -> None:
     a("--ack-timeout", type=_positive, default=5.0, metavar="S",
       help="lockstep: wall seconds an agent may hold up a tick before it is dropped")  # fmt: skip
     a("--no-wait", action="store_true", help="lockstep: do not wait at the start for agents")
-    a("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     zenoh_config.add_arguments(parser, hub=True)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the bridge until the duration is over or SIGINT/SIGTERM; 2 on bad input."""
-    logging.basicConfig(
-        level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
-    )
-    try:
-        sc = load_scenario(args.scenario)
-        cfg = zenoh_config.config_from_args(args, hub=True)
-    except (ScenarioError, zenoh_config.ZenohConfigError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    """Run the bridge until the duration is over or SIGINT/SIGTERM."""
+    sc = load_scenario(args.scenario)
+    cfg = zenoh_config.config_from_args(args, hub=True)
     if args.physics_hz < 200 or args.physics_hz < args.tick_hz:
-        print("error: --physics-hz must be at least 200 and at least --tick-hz", file=sys.stderr)
-        return 2
+        raise InputError("--physics-hz must be at least 200 and at least --tick-hz")
     from protocol.can_bus import describe, open_bus
     from sim_bridge.bridge import BridgeOptions, SimBridge
 
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    try:
-        session = zenoh_config.open_session(cfg)
-    except zenoh_config.ZenohConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    session = zenoh_config.open_session(cfg)
     buses = {}
     try:
         for r in sc.robots:

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from protocol.errors import InputError
 
-class ScenarioError(ValueError):
+
+class ScenarioError(InputError):
     """A scenario problem: ``key`` is the dotted path of the offending key ('' for the file)."""
 
     def __init__(self, key: str, problem: str, source: str = "") -> None:

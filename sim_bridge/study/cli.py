@@ -24,7 +24,8 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from firmware_py.search import METHODS
-from protocol.scenario import Scenario, ScenarioError, load_scenario
+from protocol.errors import InputError
+from protocol.scenario import Scenario, load_scenario
 from sim_bridge.study import plots, report
 from sim_bridge.study.family import random_placement
 from sim_bridge.study.run import RunOptions, RunResult, run_one
@@ -40,10 +41,6 @@ _NUMBERS: dict[str, tuple[Callable[[str], float], Callable[[float], bool], str]]
     "loss": (float, lambda v: 0.0 <= v < 1.0, "a probability in [0, 1)"),
     "dt": (float, lambda v: 0.0 < v < math.inf, "a number of seconds > 0"),
 }
-
-
-class _BadFlag(Exception):
-    """A flag with an impossible value; str is the one-line message."""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -82,18 +79,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the study and write its files; 0 on success, 2 with one line on bad input."""
+    """Run the study and write its files; 0 on success."""
+    methods = _methods(args.methods)
+    n = {flag: _number(getattr(args, flag), flag) for flag in _NUMBERS}
+    sc = load_scenario(args.scenario)
     try:
-        methods = _methods(args.methods)
-        n = {flag: _number(getattr(args, flag), flag) for flag in _NUMBERS}
-        sc = load_scenario(args.scenario)
         args.out.mkdir(parents=True, exist_ok=True)
-    except (_BadFlag, ScenarioError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
     except OSError as exc:
-        print(f"error: --out {args.out}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
+        raise InputError(f"--out {args.out}: {exc.strerror or exc}") from None
     runs, base = int(n["runs"]), int(sc.seed if n["seed"] is None else n["seed"])
     jobs = int(n["jobs"] or os.cpu_count() or 1)
     opts = RunOptions(dt_s=n["dt"], delay_s=n["delay"], loss=n["loss"])
@@ -148,10 +141,10 @@ def run(args: argparse.Namespace) -> int:
 def _methods(text: str) -> list[str]:
     names = list(dict.fromkeys(m.strip() for m in text.split(",") if m.strip()))
     if not names:
-        raise _BadFlag("--methods: name at least one method")
+        raise InputError("--methods: name at least one method")
     for m in names:
         if m not in METHODS:
-            raise _BadFlag(f"--methods: unknown method {m!r}; one of {', '.join(METHODS)}")
+            raise InputError(f"--methods: unknown method {m!r}; one of {', '.join(METHODS)}")
     return names
 
 
@@ -164,7 +157,7 @@ def _number(raw: str | float | None, flag: str) -> float | None:
     except ValueError:
         value = None
     if value is None or not valid(value):
-        raise _BadFlag(f"--{flag} must be {want}, got {raw}")
+        raise InputError(f"--{flag} must be {want}, got {raw}")
     return value
 
 
