@@ -3,10 +3,22 @@ import subprocess
 import sys
 from pathlib import Path
 
+import can
+import can.util
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
+
+
+@pytest.fixture
+def no_can_config(monkeypatch):
+    """No python-can configuration from the environment or files: open_bus's own choice."""
+    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setattr(can.util, "CONFIG_FILES", [])
+    monkeypatch.setattr(can, "rc", {})
+    return monkeypatch
 
 
 @pytest.fixture

@@ -311,15 +311,6 @@ def test_python_can_logger_prints_frames_from_another_process(tmp_path, mode):
 # ------------------------------------------------------------- open_bus selection
 
 
-@pytest.fixture
-def no_can_config(monkeypatch):
-    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
-        monkeypatch.delenv(var, raising=False)
-    monkeypatch.setattr(can.util, "CONFIG_FILES", [])
-    monkeypatch.setattr(can, "rc", {})
-    return monkeypatch
-
-
 def test_open_bus_defaults_to_asr_zenoh_without_vcan(no_can_config):
     robot = 217
     if Path(f"/sys/class/net/vcan{robot}").exists():

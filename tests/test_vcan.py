@@ -49,14 +49,6 @@ def vcan0():
         subprocess.run(["ip", "link", "delete", "dev", "vcan0"], check=False, timeout=10)
 
 
-@pytest.fixture
-def no_can_config(monkeypatch):
-    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
-        monkeypatch.delenv(var, raising=False)
-    monkeypatch.setattr(can.util, "CONFIG_FILES", [])
-    monkeypatch.setattr(can, "rc", {})
-
-
 def _socketcan(channel: str) -> can.BusABC:
     return can.Bus(interface="socketcan", channel=channel, ignore_config=True)
 
