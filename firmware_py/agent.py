@@ -481,7 +481,6 @@ class Agent:
         counters["modem_frames_sent"] = self.mesh.modem_frames
         counters.update({f"modem_rejected_{k}": v for k, v in self.modem_rejects.items()})
         counters.update({f"mesh_rejected_{k}": v for k, v in self.mesh.rejected.items()})
-        counters.update({f"failsafe_{k}": v for k, v in self.failsafes.counts().items()})
         if self.mav:
             counters.update({f"mavlink_command_{k}": v for k, v in self.mav.commands.items()})
             counters.update({f"mavlink_rx_{k}": v for k, v in self.mav.received().items()})

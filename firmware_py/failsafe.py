@@ -27,14 +27,13 @@ class Rule:
     timeout_s: float
     action: Action
     tripped: bool = False
-    trips: int = 0
 
     def update(self, t: float, last_ok: float | None) -> str | None:
         """'tripped' or 'cleared' when the state changes; None otherwise. ``last_ok`` None:
         the rule does not apply yet (e.g. no ground station has ever been heard)."""
         bad = last_ok is not None and t - last_ok >= self.timeout_s
         if bad and not self.tripped:
-            self.tripped, self.trips = True, self.trips + 1
+            self.tripped = True
             return "tripped"
         if not bad and self.tripped:
             self.tripped = False
@@ -74,6 +73,3 @@ class Failsafes:
     @property
     def active(self) -> list[str]:
         return [n for n, r in self.rules.items() if r.tripped]
-
-    def counts(self) -> dict[str, int]:
-        return {n: r.trips for n, r in self.rules.items()}

@@ -19,8 +19,11 @@ from typing import Any
 
 import numpy as np
 
+from firmware_py.failsafe import Failsafes
 from protocol.acoustic import Stage
 from sim_bridge.mission_watch import Watch
+
+FAILSAFES = tuple(Failsafes.standard().rules)  # every rule, so a report says 0 trips too
 
 
 @dataclass
@@ -103,11 +106,7 @@ def _robot(w: Watch, rid: int, facts: RobotFacts, gcs: Mapping[str, Any] | None)
             "rejected": _prefixed(agent, "mesh_rejected_"),
             "modem_rejected": _prefixed(agent, "modem_rejected_"),
         },
-        "failsafes": {
-            k.removesuffix("_tripped"): n
-            for k, n in _prefixed(agent, "failsafe_").items()
-            if k.endswith("_tripped")
-        },
+        "failsafes": {name: agent.get(f"failsafe_{name}_tripped", 0) for name in FAILSAFES},
         "process": {
             "starts": len(facts.exit_codes),
             "exit_codes": facts.exit_codes,

@@ -13,7 +13,7 @@ def test_gcs_loss_trips_at_five_seconds_only_after_a_heartbeat_was_seen():
     assert fs.update(5.0, {"gcs_lost": 0.0}) == [("gcs_lost", "tripped")]
     assert fs.action is Action.HOLD
     assert fs.update(6.0, {"gcs_lost": 5.9}) == [("gcs_lost", "cleared")]
-    assert fs.action is Action.NONE and fs.counts()["gcs_lost"] == 1
+    assert fs.action is Action.NONE
 
 
 def test_the_most_severe_action_wins():
@@ -25,10 +25,9 @@ def test_the_most_severe_action_wins():
     assert fs.action is Action.SURFACE
 
 
-def test_each_trip_is_counted_once():
+def test_each_trip_and_clear_is_reported_once():
     fs = Failsafes.standard()
-    for t in (3.0, 3.1, 3.2):
-        fs.update(t, {"ekf": 0.0})
-    fs.update(4.0, {"ekf": 4.0})
-    fs.update(7.0, {"ekf": 4.0})
-    assert fs.counts()["ekf"] == 2
+    events = []
+    for t, last_ok in ((3.0, 0.0), (3.1, 0.0), (3.2, 0.0), (4.0, 4.0), (7.0, 4.0), (7.1, 4.0)):
+        events += fs.update(t, {"ekf": last_ok})
+    assert events == [("ekf", "tripped"), ("ekf", "cleared"), ("ekf", "tripped")]

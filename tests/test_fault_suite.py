@@ -105,7 +105,7 @@ def test_can_loss_of_20_percent_without_spurious_esc_timeouts(tmp_path):
     window = (min(rep["sim_time_s"], 32.0) - 2.0) * 50 * 4  # four set-points a fast-loop run
     assert 0.15 * window < can["drops"]["fault"] < 0.25 * window
     assert can["esc_timeouts"] == 0 and can["esc_fault_reports"] == 0
-    assert "esc" not in rep["robots"]["1"]["failsafes"]
+    assert rep["robots"]["1"]["failsafes"]["esc"] == 0
     assert rep["all_locked"]
 
 
@@ -136,6 +136,6 @@ def test_ground_station_loss_trips_the_failsafe_and_it_clears(tmp_path):
     # from 8 s: every robot has heard the station by then (its failsafe arms only once it has)
     rep = mission(tmp_path, text + fault("gcs_loss", 8.0, duration_s=30.0), locked=False)
     for r in rep["robots"].values():
-        assert r["failsafes"].get("gcs_lost") == 1, (r["failsafes"], r["mavlink"])
+        assert r["failsafes"]["gcs_lost"] == 1, (r["failsafes"], r["mavlink"])
         assert r["counters"]["failsafe_gcs_lost_cleared"] == 1
         assert r["mavlink"]["gcs_final_link"] == "up"
