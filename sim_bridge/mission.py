@@ -150,6 +150,9 @@ class Mission:
         elif a.kind == "restart":
             if self.procs[name].poll() is not None:
                 self._reap(robot)
+                last = self.watch.status.pop(robot, None)  # the new process reports anew
+                if last is not None:
+                    self.robots[robot].earlier.update(last.counters)
                 self._start_agent(robot)
                 down = self.robots[robot].down
                 if down and down[-1][1] is None:

@@ -32,6 +32,8 @@ class RobotFacts:
 
     exit_codes: list[int | None] = field(default_factory=list)
     down: list[list[float | None]] = field(default_factory=list)  # [[killed at, back at], ...]
+    # what the earlier processes counted, each to its last status: a new one counts from 0
+    earlier: Counter[str] = field(default_factory=Counter)
 
 
 @dataclass
@@ -79,7 +81,9 @@ def _mavlink(agent: Mapping[str, int], gcs_robot: Mapping[str, Any] | None) -> d
 
 def _robot(w: Watch, rid: int, facts: RobotFacts, gcs: Mapping[str, Any] | None) -> dict:
     st = w.status.get(rid)
-    agent = dict(st.counters) if st else {}
+    agent = Counter(facts.earlier)
+    agent.update(st.counters if st else {})  # update, not +: it keeps the zero counts
+    agent = dict(sorted(agent.items()))
     sim = w.sim.robots.get(str(rid), {}) if w.sim else {}
     sq = w.ekf_sq.get(rid, [])
     gcs_robot = (gcs or {}).get("robots", {}).get(str(rid))

@@ -96,6 +96,11 @@ def test_a_restarted_agent_rejoins(tmp_path):
     assert robot["loops"]["fast"]["runs"] > 10 * 50  # its fast loop runs again
     assert robot["mavlink"]["received_by_gcs"] > 0
     assert rep["faults"][1]["result"] == "restarted"
+    # its counts cover both processes, the first to its last status before the kill (once
+    # a second): at most 2 s of frames, 200 a second, are the ESC's and not yet the agent's
+    # (and a few sent at the stop may be the agent's and not yet the ESC's)
+    can = robot["can"]
+    assert -20 <= can["taken_by_esc"] - can["sent_by_agent"] <= 2 * 200, can
 
 
 def test_can_loss_of_20_percent_without_spurious_esc_timeouts(tmp_path):
