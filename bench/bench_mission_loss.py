@@ -48,9 +48,9 @@ class Outcome:
     outcomes: dict[str, int]  # the emulator's, per (frame, receiver)
 
 
-def mission(profile: str, loss: float, seed: int, out: Path) -> Outcome:
-    """One mission on the three-robot scenario with this modem, loss and seed."""
-    acoustic = {"profile": profile, "loss": loss}
+def mission(profile: str, loss: float, seed: int, out: Path, mac: str | None = None) -> Outcome:
+    """One mission on the three-robot scenario with this modem, loss, seed (and MAC)."""
+    acoustic = {"profile": profile, "loss": loss} | ({"mac": mac} if mac else {})
     text = scenario_text(
         "mission-loss", ROBOTS, [TARGET], seed=seed, max_time_s=MAX_TIME_S, acoustic=acoustic
     )

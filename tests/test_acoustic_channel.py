@@ -392,6 +392,10 @@ def test_profile_for_applies_overrides():
     assert (p.comm_range_m, p.detection_range_m, p.interference_range_m) == (300.0, 375.0, 450.0)
     assert p.preamble_s == 0.2
     assert p.budget().per(300.0, 8 * p.frame_bytes) == pytest.approx(0.1)
+    assert (
+        PROFILES["s2c"].mac == "aloha"
+        and profile_for(Acoustic(profile="s2c", mac="tdma")).mac == "tdma"
+    )
 
 
 @pytest.mark.parametrize("name", [n for n in PROFILES if n != "ideal"])

@@ -184,6 +184,12 @@ BAD = [
     ),
     ("acoustic-loss", PAPER + '\n[acoustic]\nprofile = "s2c"\nloss = 1.5\n', "acoustic.loss", "0"),
     (
+        "acoustic-mac",
+        PAPER + '\n[acoustic]\nprofile = "s2c"\nmac = "fdma"\n',
+        "acoustic.mac",
+        "tdma",
+    ),
+    (
         "acoustic-frame-too-small",
         PAPER + '\n[acoustic]\nprofile = "nanomodem"\nframe_bytes = 16\n',
         "acoustic.frame_bytes",

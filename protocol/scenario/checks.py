@@ -12,6 +12,7 @@ from collections.abc import Iterable
 from protocol.acoustic import SIZES
 from protocol.scenario.errors import ScenarioError
 from protocol.scenario.schema import (
+    MACS,
     MODEM_PROFILES,
     SENSOR_NAMES,
     AcousticPartition,
@@ -141,6 +142,8 @@ def _check_models(sc: Scenario) -> None:
                 "acoustic.profile",
                 f"unknown modem profile '{a.profile}'; one of {', '.join(MODEM_PROFILES)}",
             )
+        if a.mac is not None and a.mac not in MACS:
+            raise ScenarioError("acoustic.mac", f"unknown MAC '{a.mac}'; one of {', '.join(MACS)}")
         if a.loss is not None:
             _fraction("acoustic.loss", a.loss)
         for name in ("bitrate_bps", "range_m", "sound_speed_m_s"):

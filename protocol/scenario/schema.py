@@ -11,11 +11,15 @@ surface corner of the world box; distances in metres, times in seconds.
 
 from __future__ import annotations
 
+from typing import Literal, get_args
+
 import msgspec
 
 Vec3 = tuple[float, float, float]
 
 MODEM_PROFILES = ("ideal", "micron", "micromodem-rate0", "micromodem-psk6", "nanomodem", "s2c")
+Mac = Literal["aloha", "csma", "tdma"]  # how a modem takes the water (see the channel model)
+MACS: tuple[str, ...] = get_args(Mac)
 SENSOR_NAMES = ("imu", "depth", "intensity", "sonar", "fix")
 
 
@@ -132,6 +136,7 @@ class Acoustic(_Table):
     range_m: float | None = None
     preamble_s: float | None = None
     sound_speed_m_s: float | None = None  # else computed from the water (Mackenzie 1981)
+    mac: str | None = None  # one of MACS; else the profile's
 
 
 class _Fault(_Table, tag_field="kind"):

@@ -21,10 +21,9 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Literal
 
 from protocol.acoustic import MAX_FRAME_BYTES
-from protocol.scenario.schema import MODEM_PROFILES, Acoustic
+from protocol.scenario.schema import MODEM_PROFILES, Acoustic, Mac
 from sim_bridge.acoustic.link_budget import (
     Environment,
     LinkBudget,
@@ -32,7 +31,6 @@ from sim_bridge.acoustic.link_budget import (
     required_ebn0_db,
 )
 
-Mac = Literal["aloha", "csma", "tdma"]
 DETECTION_RATIO = 1.25  # UnetStack ProtocolChannelModel defaults 2500 / 2000 m
 INTERFERENCE_RATIO = 1.5  # 3000 / 2000 m
 CALIBRATION_PER = 0.1
@@ -230,6 +228,7 @@ def profile_for(acoustic: Acoustic | None) -> ModemProfile:
             ("frame_bytes", acoustic.frame_bytes),
             ("preamble_s", acoustic.preamble_s),
             ("sound_speed_m_s", acoustic.sound_speed_m_s),
+            ("mac", acoustic.mac),
         )
         if value is not None
     }
