@@ -15,6 +15,7 @@ from pathlib import Path
 import can
 import can.util
 import pytest
+import zenoh
 
 from protocol import topics as T
 from protocol.can_bus import describe, open_bus
@@ -149,7 +150,9 @@ def test_10k_frames_between_two_processes_in_order_none_lost():
             a.send(_frame(0, i))
             b.send(_frame(1, i))
             if i in (10, 2000, 4000):
-                a.session.put(T.CAN.key(1), GARBAGE[(10, 2000, 4000).index(i)])
+                # blocking like the bus's own puts: a dropped one would not be counted
+                bad = GARBAGE[(10, 2000, 4000).index(i)]
+                a.session.put(T.CAN.key(1), bad, congestion_control=zenoh.CongestionControl.BLOCK)
         sent_s = time.monotonic() - t0
         report = json.loads(_line(lines, deadline) or "null")
         assert report is not None, "receiver gave no report"

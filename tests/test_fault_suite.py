@@ -77,7 +77,7 @@ def test_a_killed_agent_is_marked_and_the_others_complete(tmp_path):
     assert dead["exit_code"] == -9 and dead["process"]["starts"] == 1
     ((down, back),) = dead["process"]["down"]
     assert 5.0 <= down < 8.0 and back is None
-    assert dead["last_status_s"] < 6.0
+    assert dead["last_status_s"] <= down + 0.1  # nothing from it after the kill
     assert 3 in rep["lockstep_dropped"]
     assert rep["faults"][0]["result"] == "killed"
     assert all(rep["robots"][r]["exit_code"] == 0 for r in ("1", "2"))

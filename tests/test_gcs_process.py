@@ -155,9 +155,13 @@ def test_robot_lost_after_five_seconds_of_silence_and_back(swarm):
     try:
         lost = gcs.wait_event(9, start, id=2, event="lost")
         assert lost, gcs.lines[start:]
-        # the last heartbeat came up to 1 s before the stop; the check runs once a second
-        assert 5.0 < lost[1]["heartbeat_age_s"] <= 6.2
-        assert 4.0 <= lost[0] - stopped <= 6.5
+        # declared at the first once-a-second check past 5 s: the check before still had it
+        # up (judged by the station's own clock, not by how soon this test got the line)
+        assert lost[1]["heartbeat_age_s"] > 5.0
+        before = [o for _, o in gcs.lines[start : gcs.lines.index(lost)]
+                  if o["type"] == "robot" and o["id"] == 2]  # fmt: skip
+        assert before and before[-1]["link"] == "up", before[-1:]
+        assert before[-1]["heartbeat_age_s"] <= 5.0
         time.sleep(max(0.0, stopped + 7.0 - time.time()))
     finally:
         agent.send_signal(signal.SIGCONT)

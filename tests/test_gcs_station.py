@@ -9,14 +9,17 @@ import time
 from conftest import free_port
 
 from firmware_py.drivers.mavlink_io import MavlinkIO
+from groundstation import station as station_module
 from groundstation.station import Station
 from protocol.acoustic import Stage
 from protocol.mission_key import write_key
 
 
-def test_a_robot_hears_the_station_as_soon_as_it_appears(tmp_path):
+def test_a_robot_hears_the_station_as_soon_as_it_appears(tmp_path, monkeypatch):
     # Its ground-station failsafe arms only once it has heard the station, so a robot must
-    # not wait for the station's next once-a-second heartbeat to learn of it.
+    # not wait for the station's next once-a-second heartbeat to learn of it. With the
+    # regular beat a minute apart, only the greeting can reach it within the deadline.
+    monkeypatch.setattr(station_module, "HEARTBEAT_PERIOD_S", 60.0)
     key = write_key(tmp_path / "mission.key")
     port = free_port(socket.SOCK_DGRAM)
     station = Station(f"udpin:127.0.0.1:{port}", key)
@@ -39,7 +42,7 @@ def test_a_robot_hears_the_station_as_soon_as_it_appears(tmp_path):
             robot.poll(lambda msg: None)
             time.sleep(0.01)
         assert robot.last_gcs_heartbeat is not None, "the robot never heard the station"
-        assert len(beats) == 1, "the robot heard the station only at its next regular beat"
+        assert len(beats) == 1
     finally:
         station.stop.set()
         runner.join(5)
