@@ -5,7 +5,9 @@ is as fast as the work allows). Lockstep adds a barrier in the manner of ArduPil
 PX4 SITL: tick n+1 is stepped only once every registered agent has acknowledged tick n.
 An agent registers by acknowledging any tick; one that stays silent past the timeout
 (wall seconds, so a stalled agent cannot freeze the sim) is dropped from the barrier and
-reported, and joins again when it next acknowledges. Pure logic: callers pass the wall
+reported, and joins again when it next acknowledges. An agent expected at the start has
+the longer ``join_timeout_s`` for its first acknowledgement: a loaded machine can take
+more than a tick's timeout to start six Python processes. Pure logic: callers pass the wall
 time in, so both classes are tested without sleeping.
 """
 
@@ -36,10 +38,14 @@ class Pacer:
         return (sim - self.sim0) / elapsed if elapsed > 0 else 0.0
 
 
+JOIN_TIMEOUT_S = 60.0
+
+
 @dataclass
 class Barrier:
     timeout_s: float  # wall seconds an agent may take over one tick
     expected: set[int] = field(default_factory=set)  # agents awaited before they first ack
+    join_timeout_s: float = JOIN_TIMEOUT_S  # wall seconds an expected agent may take to start
     members: dict[int, int] = field(default_factory=dict)  # id -> last tick acked
     can_frames: dict[int, int] = field(default_factory=dict)  # id -> CAN frames it has sent
     dropped: list[tuple[int, int]] = field(default_factory=list)  # (id, tick) reports
@@ -68,11 +74,17 @@ class Barrier:
             return True
         if self._waiting_since is None:
             self._waiting_since = wall
-        if wall - self._waiting_since < self.timeout_s:
-            return False
-        for i in sorted(missing):
+        waited = wall - self._waiting_since
+        drop = {
+            i
+            for i in missing
+            if waited >= (self.join_timeout_s if i in self.expected else self.timeout_s)
+        }
+        for i in sorted(drop):
             self.members.pop(i, None)
             self.expected.discard(i)
             self.dropped.append((i, tick))
+        if drop != missing:
+            return False  # still waiting for an agent to start
         self._waiting_since = None
         return True

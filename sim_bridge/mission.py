@@ -66,6 +66,20 @@ def _subscribe(session: Any, watch: Watch) -> list[Any]:
     return [session.declare_subscriber(k, f) for k, f in subs]
 
 
+def _terminate(procs: list[subprocess.Popen]) -> None:
+    """SIGTERM each, then wait up to STOP_GRACE_S for them all; kill what is left."""
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + STOP_GRACE_S
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+
+
 class Mission:
     def __init__(
         self,
@@ -220,22 +234,15 @@ class Mission:
         return self.finish(time.monotonic() - wall0)
 
     def stop(self) -> None:
-        """Agents first (they disable their thrusters), then the rest; none left behind."""
+        """The agents first, and gone before the rest are told: the sim is still there for
+        their goodbye (thrusters off) and the launcher for their final status. None is
+        left behind."""
         gcs = self.procs.get("gcs")
         if gcs is not None and gcs.poll() is None:
             gcs.send_signal(signal.SIGCONT)  # a stopped process cannot take SIGTERM
-        order = [n for n in self.procs if n.startswith("agent")] + ["acoustic", "gcs", "sim"]
-        for name in order:
-            p = self.procs.get(name)
-            if p is not None and p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + STOP_GRACE_S
-        for p in self.procs.values():
-            try:
-                p.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait()
+        agents = [p for n, p in self.procs.items() if n.startswith("agent")]
+        _terminate(agents)
+        _terminate([self.procs[n] for n in ("acoustic", "gcs", "sim") if n in self.procs])
         for rid in self.robots:
             self._reap(rid)
 

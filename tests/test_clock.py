@@ -35,6 +35,25 @@ def test_expected_agents_are_awaited_before_they_first_ack():
     assert b.ready(0, 1.0, {})
 
 
+def test_an_expected_agent_has_the_join_timeout_to_start():
+    b = Barrier(timeout_s=5.0, expected={1, 2}, join_timeout_s=60.0)
+    b.ack(1, 0)
+    assert not b.ready(0, 0.0, {})
+    assert not b.ready(0, 30.0, {})  # robot 2 is still starting: nobody is dropped
+    assert b.dropped == []
+    assert not b.ready(0, 60.0 - 1e-6, {})
+    assert b.ready(0, 60.0, {}) and b.dropped == [(2, 0)]
+
+
+def test_a_late_member_is_dropped_while_an_expected_agent_is_still_awaited():
+    b = Barrier(timeout_s=2.0, expected={1, 2}, join_timeout_s=60.0)
+    b.ack(1, 0)
+    assert not b.ready(1, 0.0, {})
+    assert not b.ready(1, 2.0, {}) and b.dropped == [(1, 1)]  # 1 is late; 2 still starting
+    b.ack(2, 1)
+    assert b.ready(1, 2.1, {})
+
+
 def test_silent_agent_is_dropped_after_the_timeout_and_rejoins():
     b = Barrier(timeout_s=2.0)
     b.ack(1, 0)

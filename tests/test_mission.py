@@ -37,11 +37,11 @@ def test_mission_runs_every_process_and_reports_the_lock(tmp_path):
     # the robot's CAN log reads back with python-can: set-points out, ESC status in
     frames = list(can.LogReader(out / "can" / "robot1.log"))
     sent = [f for f in frames if not f.is_rx]
-    # the report has the last 1 Hz status; the log goes on to the end (and the goodbye)
-    assert 0 <= len(sent) - robot["can"]["sent_by_agent"] <= 50 * 4 + 4
+    # the report has the agent's final status: the log and it agree, the goodbye included
+    assert len(sent) == robot["can"]["sent_by_agent"]
     assert any(f.is_rx for f in frames)
-    # none lost, but for what was in flight as the agent stopped: its last run and goodbye
-    assert 0 <= robot["can"]["sent_by_agent"] - robot["can"]["taken_by_esc"] <= 2 * 5
+    # none lost: the agents stop first, and the sim takes everything, their goodbye too
+    assert robot["can"]["sent_by_agent"] == robot["can"]["taken_by_esc"], robot["can"]
     assert robot["mavlink"]["received_by_gcs"] > 0 and robot["mavlink"]["agent_received"]["signed"]
     for name in ("tracks_3d", "top_view", "stage_timeline", "link_stats"):
         assert (out / "plots" / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

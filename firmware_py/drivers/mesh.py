@@ -13,6 +13,8 @@ import time
 from collections import Counter, deque
 from typing import Any
 
+import zenoh
+
 from protocol import messages as m
 from protocol import topics as T
 
@@ -40,7 +42,13 @@ class Mesh:
             session.declare_subscriber(key, self._callback(topic, sink))
             for topic, key, sink in subs
         ]
-        pub = session.declare_publisher
+
+        # block rather than drop under congestion: a lost ack holds the lockstep up until the
+        # sim drops this robot, a lost modem frame is no outcome of the channel's, and the
+        # last status is the report's
+        def pub(key: str) -> Any:
+            return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+
         self._tx = pub(T.ACOUSTIC_TX.key(robot_id))
         self._ack = pub(T.CLOCK_ACK.key(robot_id))
         self._status = pub(T.AGENT_STATUS.key(robot_id))
