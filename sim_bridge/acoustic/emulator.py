@@ -93,7 +93,7 @@ class AcousticEmulator:
             self.tx_acked[msg.id] = max(self.tx_acked[msg.id], msg.modem_frames)
 
     # ---------------------------------------------------------------- one step
-    def advance(self, t: float, dt: float, lockstep: bool) -> None:
+    def advance(self, t: float, lockstep: bool) -> None:
         """Bring the channel to time t and hand out what has arrived by then."""
         t = max(t, self._last_t)  # extrapolated time may run past the next tick's stamp
         self.t = t
@@ -111,7 +111,9 @@ class AcousticEmulator:
         for tx in pending:
             if tx.t > t:  # handed over for later (a clock a little ahead): keep it till then
                 self._tx.append(tx)
-        earliest = max(self.t - dt, self._last_t)  # the channel only moves forward in time
+        # the channel only moves forward, from where it was last brought: a frame handed
+        # over ahead of its time starts at that time, however late this call wakes for it
+        earliest = self._last_t
         for tx in (x for x in pending if x.t <= t):
             if lockstep and tx.t < earliest:
                 self.counters["tx_late"] += 1  # in real time a frame is simply sent on arrival
@@ -165,11 +167,11 @@ class AcousticEmulator:
                 continue
             if clock.lockstep:
                 if fresh and tick is not None:
-                    self.advance(tick.t, tick.dt, lockstep=True)
+                    self.advance(tick.t, lockstep=True)
                 wait = 0.1
             else:
                 now = clock.now(time.monotonic())
-                self.advance(now, 0.0, lockstep=False)
+                self.advance(now, lockstep=False)
                 # sleep until the next thing due in the water, on the wall
                 due = (self.channel.next_time() - now) / clock.speedup
                 wait = min(max(due, 0.0002), 0.02)
