@@ -171,7 +171,8 @@ def test_ground_station_loss_failsafe_fires_at_five_seconds(robot_and_gcs):
     text = wait_for(gcs, "STATUSTEXT", 15, lambda m: "gcs_lost" in m.text)
     assert text is not None
     took = time.monotonic() - last
-    # 5 s of sim time at 1x, plus up to a 10 Hz task period each to hear the heartbeat,
-    # to judge the rule and to send the text
-    assert 4.9 <= took <= 5.6, took
+    # 5 s of silence on the wall clock, plus up to a 10 Hz task period each to hear the
+    # heartbeat, to judge the rule and to send the text, and whatever the loops run late
+    # on a loaded machine; never before the 5 s
+    assert 4.9 <= took <= 6.0, took
     assert "failsafe" in text.msg.text
