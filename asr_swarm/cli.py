@@ -54,6 +54,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     module_name, help_text = COMMANDS[name]
     module = importlib.import_module(module_name)
     parser = argparse.ArgumentParser(prog=f"asr-swarm {name}", description=help_text)
+    # a bad flag gets one line ("asr-swarm sim: error: ..."), not the usage block too
+    parser.print_usage = lambda file=None: None  # type: ignore[method-assign]
     # before configure, so that a command can change its default with set_defaults
     parser.add_argument("--log-level", default="INFO", choices=LOG_LEVELS,
                         help="what goes to stderr (default %(default)s)")  # fmt: skip

@@ -48,7 +48,7 @@ from protocol.thrusters import CanFrameError, EscFault, EscHeartbeat, EscStatus
 
 log = logging.getLogger("asr.agent")
 
-STALL_S = 2.0  # the watchdog disables the thrusters when the fast loop stops this long
+STALL_S = 2.0  # the watchdog disables the thrusters when the loop takes no tick this long
 ESC_HEARTBEAT_TIMEOUT_S = 3.0
 MODEM_WAIT_S = 1.0  # lockstep: how long the stage loop waits for the acoustic emulator
 
@@ -139,7 +139,9 @@ class Agent:
         self._texts: list[mp.StatusText] = []
         self._n_events = 0
         self._telemetry_n = 0
-        self._fast_wall = time.monotonic()
+        # wall time the loop last took a tick, fresh or a lockstep repeat: a sim that waits
+        # for another agent repeats its tick every 0.2 s, so waiting is not stalling
+        self._loop_wall = time.monotonic()
         self._last_fast_t: float | None = None
         self._stop = threading.Event()
         self._watchdog = threading.Thread(target=self._watch, name="stall-watchdog", daemon=True)
@@ -155,6 +157,7 @@ class Agent:
                     arrived, tick = self.mesh.ticks.get(timeout=0.1)
                 except queue.Empty:  # no tick yet: look at ``stop`` again
                     continue
+                self._loop_wall = time.monotonic()
                 if not self.clock.on_tick(tick, arrived):
                     if self.clock.lockstep and tick.tick == self.clock.tick:
                         self.mesh.ack(self.clock.tick, self.can_frames)  # a repeat: re-ack
@@ -179,7 +182,9 @@ class Agent:
 
     # ------------------------------------------------------------------ fast loop
     def _fast(self, t: float) -> None:
-        self._fast_wall = time.monotonic()
+        # wall time the loop last took a tick, fresh or a lockstep repeat: a sim that waits
+        # for another agent repeats its tick every 0.2 s, so waiting is not stalling
+        self._loop_wall = time.monotonic()
         self._last_fast_t = t
         self._sensors_in()
         self._can_in(t)
@@ -392,7 +397,7 @@ class Agent:
 
     def _watch(self) -> None:
         while not self._stop.wait(0.2):
-            if time.monotonic() - self._fast_wall > STALL_S and self.armed:
+            if time.monotonic() - self._loop_wall > STALL_S and self.armed:
                 self.counters["stall_watchdog"] += 1
                 self._disable_thrusters()
 

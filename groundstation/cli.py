@@ -23,8 +23,6 @@ from protocol.mission_key import default_key, load_key
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Declare the command's arguments."""
-    # a bad flag gets one line ("asr-swarm gcs: error: ..."), not the usage block too
-    parser.print_usage = lambda file=None: None  # type: ignore[method-assign]
     parser.set_defaults(log_level="WARNING")  # the terminal view owns the screen
     a = parser.add_argument
     a("--listen", default=GCS_URL, metavar="URL", help=f"MAVLink in (default {GCS_URL})")

@@ -22,16 +22,25 @@ from typing import Any
 import can
 import can.util
 
+from protocol.errors import InputError
+
 
 def _configured() -> bool:
     sources = (can.rc, can.util.load_environment_config(), can.util.load_file_config())
     return any(s.get("interface") or s.get("bustype") for s in sources)
 
 
+class CanBusError(InputError):
+    """The configured (or found) CAN bus cannot be opened; the message says which."""
+
+
 def open_bus(robot_id: int, **zenoh_kwargs: Any) -> can.BusABC:
     """The CAN bus of robot ``robot_id``, chosen as the module docstring says."""
     if _configured():
-        cfg = dict(can.util.load_config())
+        try:
+            cfg = dict(can.util.load_config())
+        except (can.CanError, ValueError) as exc:  # an unknown interface, a bad bitrate
+            raise CanBusError(f"CAN configuration: {exc}") from None
         channel = cfg.get("channel")
         if channel is None:
             channel = f"vcan{robot_id}" if cfg["interface"] == "socketcan" else robot_id
@@ -40,12 +49,20 @@ def open_bus(robot_id: int, **zenoh_kwargs: Any) -> can.BusABC:
         cfg["channel"] = channel
         if cfg["interface"] == "asr_zenoh":
             cfg.update(zenoh_kwargs)
-        return can.Bus(ignore_config=True, **cfg)
+        return _bus(robot_id, **cfg)
     if Path(f"/sys/class/net/vcan{robot_id}").exists():
-        return can.Bus(interface="socketcan", channel=f"vcan{robot_id}", ignore_config=True)
+        return _bus(robot_id, interface="socketcan", channel=f"vcan{robot_id}")
     from protocol.can_zenoh import ZenohBus
 
     return ZenohBus(robot_id, **zenoh_kwargs)
+
+
+def _bus(robot_id: int, **cfg: Any) -> can.BusABC:
+    try:
+        return can.Bus(ignore_config=True, **cfg)
+    except (can.CanError, OSError, ValueError) as exc:
+        where = f"interface {cfg.get('interface')}, channel {cfg.get('channel')}"
+        raise CanBusError(f"CAN bus of robot {robot_id} ({where}): {exc}") from None
 
 
 def describe(bus: can.BusABC) -> str:

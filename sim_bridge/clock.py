@@ -54,7 +54,9 @@ class Barrier:
     def ack(self, robot_id: int, tick: int, can_frames: int = 0) -> None:
         self.members[robot_id] = max(tick, self.members.get(robot_id, -1))
         self.can_frames[robot_id] = max(can_frames, self.can_frames.get(robot_id, 0))
-        self.expected.discard(robot_id)
+        if robot_id in self.expected:
+            self.expected.discard(robot_id)
+            self._waiting_since = None  # a join is progress: the wait starts again from it
 
     def missing(self, tick: int, can_received: Mapping[int, int]) -> set[int]:
         """Agents (registered or expected) that have not acknowledged ``tick``, or whose

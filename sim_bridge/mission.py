@@ -36,7 +36,13 @@ from sim_bridge.mission_report import RobotFacts, RunFacts, report, trace
 from sim_bridge.mission_watch import Watch
 
 STOP_GRACE_S = 10.0
+SIM_START_S = 60.0  # wall seconds for the sim's clock to reach the launcher
+RETRY_SOON = "#retry_period_init_ms=50;retry_period_max_ms=200"  # Zenoh endpoint options
 POLL_S = 0.1  # wall seconds between looks at the mission (and launcher faults)
+
+
+class MissionError(RuntimeError):
+    """The mission could not run (a process did not start); the message says which."""
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -129,10 +135,17 @@ class Mission:
                     "--can-log", str(self.out / "can" / f"robot{rid}{suffix}.log"))  # fmt: skip
         self.robots[rid].exit_codes.append(None)
 
-    def start(self) -> None:
+    def start(self, stop: threading.Event) -> None:
+        """The sim, then (once its clock reaches the launcher, so that the launcher sees the
+        mission from its first tick and times its faults right) everything else."""
         sc, ep, key = str(self.path), self.endpoint, str(self.key_path)
         sim = ["sim", "--scenario", sc, "--listen", ep, "--speedup", self.speedup]
         self._start("sim", *sim, *(["--lockstep"] if self.lockstep else []))
+        deadline = time.monotonic() + SIM_START_S
+        while not self.watch.clock_heard and not stop.is_set():
+            if self.procs["sim"].poll() is not None or time.monotonic() > deadline:
+                raise MissionError(f"the sim did not start; see {self.out / 'logs' / 'sim.log'}")
+            stop.wait(POLL_S)
         self._start("gcs", "gcs", "--listen", f"udpin:127.0.0.1:{self.mav_port}", "--key", key,
                     "--headless", "--tlog", str(self.out / "mission.tlog"),
                     "--report", str(self.out / "gcs"))  # fmt: skip
@@ -212,11 +225,12 @@ class Mission:
     # ------------------------------------------------------------------ the run
     def run(self, stop: threading.Event, progress: Callable[[Watch], None] | None = None) -> dict:
         wall0 = time.monotonic()
-        session = open_session(make_config(connect=[self.endpoint]))
+        # the sim is not listening yet: try again every 50 ms, not at Zenoh's 1, 2, 4 s
+        session = open_session(make_config(connect=[self.endpoint + RETRY_SOON]))
         subs = _subscribe(session, self.watch)
-        self.start()
         w = self.watch
         try:
+            self.start(stop)
             while not stop.is_set():
                 if w.all_locked or w.t >= self.sc.limits.max_time_s - 1e-6:
                     break
@@ -244,7 +258,8 @@ class Mission:
         _terminate(agents)
         _terminate([self.procs[n] for n in ("acoustic", "gcs", "sim") if n in self.procs])
         for rid in self.robots:
-            self._reap(rid)
+            if f"agent{rid}" in self.procs:  # none were started if the sim was not
+                self._reap(rid)
 
     def finish(self, wall_s: float) -> dict[str, Any]:
         """Write report.json, trace.json and the plots; return the report."""

@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"--out {args.out}: cannot make the directory ({exc.strerror})") from None
-    from sim_bridge.mission import Mission
+    from sim_bridge.mission import Mission, MissionError
 
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -70,7 +70,11 @@ def run(args: argparse.Namespace) -> int:
         speedup="max" if lockstep else str(args.speedup),
         key_path=args.key,
     )
-    report = mission.run(stop, _progress if sys.stderr.isatty() else None)
+    try:
+        report = mission.run(stop, _progress if sys.stderr.isatty() else None)
+    except MissionError as exc:
+        print(f"\nerror: {exc}", file=sys.stderr)
+        return 1
     print(file=sys.stderr)
     for t in report["targets"]:
         where = ", ".join(f"{v:g}" for v in t["position_m"])

@@ -35,6 +35,7 @@ class Watch:
     sc: Scenario
     key: bytes
     t: float = 0.0
+    clock_heard: bool = False  # the sim's clock has reached us: the mesh is up
     truth: dict[int, m.Truth] = field(default_factory=dict)
     truth_track: dict[int, Track] = field(default_factory=lambda: defaultdict(Track))
     ekf_track: dict[int, Track] = field(default_factory=lambda: defaultdict(Track))
@@ -48,6 +49,7 @@ class Watch:
 
     def on_clock(self, c: m.Clock) -> None:
         self.t = max(self.t, c.t)
+        self.clock_heard = True
 
     def on_truth(self, tr: m.Truth) -> None:
         last = self.truth.get(tr.id)

@@ -18,7 +18,7 @@ import pytest
 import zenoh
 
 from protocol import topics as T
-from protocol.can_bus import describe, open_bus
+from protocol.can_bus import CanBusError, describe, open_bus
 from protocol.can_zenoh import ZenohBus
 from protocol.messages import CanFrame
 
@@ -324,6 +324,17 @@ def test_open_bus_defaults_to_asr_zenoh_without_vcan(no_can_config):
         assert describe(bus).startswith("ZenohBus: asr_zenoh channel 217 on asr/can/217")
     finally:
         bus.shutdown()
+
+
+def test_open_bus_names_a_configured_bus_it_cannot_open(no_can_config):
+    no_can_config.setenv("CAN_INTERFACE", "bogus")
+    with pytest.raises(CanBusError, match=r'CAN configuration: .*"bogus"'):
+        open_bus(1)
+    # no such device (or, without kernel CAN, no such address family): either way, named
+    no_can_config.setenv("CAN_INTERFACE", "socketcan")
+    no_can_config.setenv("CAN_CHANNEL", "nosuchcan{id}")
+    with pytest.raises(CanBusError, match=r"robot 1 \(interface socketcan, channel nosuchcan1\)"):
+        open_bus(1)
 
 
 def test_open_bus_uses_the_configured_interface(no_can_config):

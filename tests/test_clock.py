@@ -45,6 +45,17 @@ def test_an_expected_agent_has_the_join_timeout_to_start():
     assert b.ready(0, 60.0, {}) and b.dropped == [(2, 0)]
 
 
+def test_an_agent_that_joins_late_gets_a_full_tick_timeout_from_when_it_joined():
+    # it acks tick 0 at 30 s with 4 CAN frames the sim has not read yet: not a reason to
+    # drop it at once because the wait began 30 s ago
+    b = Barrier(timeout_s=5.0, expected={1, 2}, join_timeout_s=60.0)
+    b.ack(1, 0)
+    assert not b.ready(0, 0.0, {})
+    b.ack(2, 0, can_frames=4)
+    assert not b.ready(0, 30.0, {2: 0}) and b.dropped == []
+    assert b.ready(0, 30.01, {2: 4}) and b.dropped == []
+
+
 def test_a_late_member_is_dropped_while_an_expected_agent_is_still_awaited():
     b = Barrier(timeout_s=2.0, expected={1, 2}, join_timeout_s=60.0)
     b.ack(1, 0)

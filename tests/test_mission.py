@@ -6,11 +6,15 @@ import json
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import can
 import pytest
 from conftest import SCENARIOS, robots_toml, run_mission, small_scenario
+
+from protocol.scenario import parse_scenario
+from sim_bridge.mission import Mission, MissionError
 
 # one robot 4 m from the target: it notices at once and locks alone
 NEAR = small_scenario(robots_toml((42.0, 53.0, 14.0)))
@@ -82,10 +86,12 @@ def test_ctrl_c_stops_every_process_and_still_reports(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
-    deadline = time.monotonic() + 60
-    while not list((out / "can").glob("robot*.log")) and time.monotonic() < deadline:
+    # the sim's once-a-sim-second line says it is stepping with every agent
+    sim_log, deadline = out / "logs" / "sim.log", time.monotonic() + 60
+    while time.monotonic() < deadline and not (
+        sim_log.exists() and " t=1.0 s " in sim_log.read_text()
+    ):
         time.sleep(0.2)
-    time.sleep(3.0)  # the agents are up and the sim is stepping
     p.send_signal(signal.SIGINT)
     stdout, stderr = p.communicate(timeout=60)
     assert p.returncode == 1, stdout + stderr  # stopped before any target was locked
@@ -95,3 +101,20 @@ def test_ctrl_c_stops_every_process_and_still_reports(tmp_path):
     assert set(report["processes"].values()) == {0}, report["processes"]
     left = subprocess.run(["pgrep", "-f", str(sc)], capture_output=True, text=True).stdout
     assert not left.strip(), f"processes left behind: {left}"
+
+
+def test_a_sim_that_does_not_start_is_an_error_naming_its_log(tmp_path, monkeypatch):
+    path = tmp_path / "near.toml"
+    path.write_text(NEAR)
+    mission = Mission(path, parse_scenario(NEAR, str(path)), tmp_path / "mission")
+    start = mission._start
+
+    def broken_sim(name: str, *args: str) -> None:
+        # a sim that exits at once: `validate` of a file that is not there
+        start(name, *(("validate", str(tmp_path / "gone.toml")) if name == "sim" else args))
+
+    monkeypatch.setattr(mission, "_start", broken_sim)
+    with pytest.raises(MissionError, match=r"the sim did not start; see .*sim\.log"):
+        mission.run(threading.Event())
+    assert list(mission.procs) == ["sim"]  # nothing else was started for it
+    assert mission.procs["sim"].returncode == 2

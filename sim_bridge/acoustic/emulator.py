@@ -116,7 +116,7 @@ class AcousticEmulator:
         earliest = self._last_t
         for tx in (x for x in pending if x.t <= t):
             if lockstep and tx.t < earliest:
-                self.counters["tx_late"] += 1  # in real time a frame is simply sent on arrival
+                self.counters["tx_late"] += 1  # in real time a late frame simply goes now
             self.channel.set_positions(max(tx.t, earliest), self.positions)
             self.channel.send(max(tx.t, earliest), tx.src, tx.frame)
         self.channel.set_positions(self.t, self.positions)

@@ -14,7 +14,6 @@ import math
 import multiprocessing
 import os
 import signal
-import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -121,8 +120,7 @@ def run(args: argparse.Namespace) -> int:
         shown = _scenario_for(sc, seeds[0], args.random_placements)  # the traced runs'
         pngs = plots.write_all(shown, traced, results, args.out)
     except OSError as exc:
-        print(f"error: --out {args.out}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
+        raise InputError(f"--out {args.out}: {exc.strerror or exc}") from None
 
     for m, b in blocks.items():
         t = b["time_to_all_locked_s"]
