@@ -241,6 +241,7 @@ class Mission:
                     progress(w)
                 stop.wait(POLL_S)
         finally:
+            w.end()
             self.stop()
             for s in subs:
                 s.undeclare()

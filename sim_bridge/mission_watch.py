@@ -36,6 +36,7 @@ class Watch:
     key: bytes
     t: float = 0.0
     clock_heard: bool = False  # the sim's clock has reached us: the mesh is up
+    ended: bool = False
     truth: dict[int, m.Truth] = field(default_factory=dict)
     truth_track: dict[int, Track] = field(default_factory=lambda: defaultdict(Track))
     ekf_track: dict[int, Track] = field(default_factory=lambda: defaultdict(Track))
@@ -47,11 +48,19 @@ class Watch:
     sim: m.SimStats | None = None
     locked_at: dict[int, tuple[float, int]] = field(default_factory=dict)  # target -> (t, by)
 
+    def end(self) -> None:
+        """The mission is over: sim time and the robots' truth stop here, while the
+        processes stop (a paced sim runs on meanwhile); their final counters still come."""
+        self.ended = True
+
     def on_clock(self, c: m.Clock) -> None:
-        self.t = max(self.t, c.t)
         self.clock_heard = True
+        if not self.ended:
+            self.t = max(self.t, c.t)
 
     def on_truth(self, tr: m.Truth) -> None:
+        if self.ended:
+            return
         last = self.truth.get(tr.id)
         if last is not None:
             self.path_m[tr.id] += math.dist(last.position_m, tr.position_m)
