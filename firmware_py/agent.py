@@ -182,9 +182,6 @@ class Agent:
 
     # ------------------------------------------------------------------ fast loop
     def _fast(self, t: float) -> None:
-        # wall time the loop last took a tick, fresh or a lockstep repeat: a sim that waits
-        # for another agent repeats its tick every 0.2 s, so waiting is not stalling
-        self._loop_wall = time.monotonic()
         self._last_fast_t = t
         self._sensors_in()
         self._can_in(t)
