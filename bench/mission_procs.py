@@ -24,12 +24,12 @@ from collections import defaultdict
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import TracebackType
-from typing import IO, Any
+from typing import IO, Any, Self
 
 from protocol import topics as T
 from protocol.scenario import parse_scenario
 from protocol.zenoh_config import make_config
+from sim_bridge.mission import stop_processes
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper.toml"
@@ -92,21 +92,20 @@ def scenario_text(
 
 
 # ---------------------------------------------------------------------------- processes
-def stop_processes(procs: Sequence[subprocess.Popen], wait_s: float = STOP_WAIT_S) -> None:
-    """SIGTERM to each in the order given, then wait for all; SIGKILL whoever outstays."""
-    for p in procs:
-        if p.poll() is None:
-            p.terminate()
-    deadline = time.monotonic() + wait_s
-    for p in procs:
-        try:
-            p.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
+class _Closing:
+    """``with`` support for a class with ``close()``: closed on the way out, however left."""
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        raise NotImplementedError
 
 
-class Procs:
+class Procs(_Closing):
     """Processes a benchmark starts; on leaving the ``with`` block every one is stopped,
     the last started first (agents before the emulator before the sim)."""
 
@@ -118,16 +117,8 @@ class Procs:
         self.procs.append(p)
         return p
 
-    def __enter__(self) -> Procs:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        stop_processes(self.procs[::-1])
+    def close(self) -> None:
+        stop_processes(self.procs[::-1], STOP_WAIT_S)
 
 
 def start_swarm(
@@ -147,7 +138,7 @@ def start_swarm(
 
 
 # ---------------------------------------------------------------------------- the mesh
-class Mesh:
+class Mesh(_Closing):
     """A session on the mesh keeping every message of these topics with the wall time
     (``time.monotonic``) it arrived."""
 
@@ -185,15 +176,7 @@ class Mesh:
         """The last message from each robot on a per-robot topic."""
         return {rid: msgs[-1] for rid, msgs in self.by_robot(topic).items()}
 
-    def __enter__(self) -> Mesh:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def close(self) -> None:
         self.session.close()
 
 

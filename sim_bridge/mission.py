@@ -20,7 +20,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -72,17 +72,22 @@ def _subscribe(session: Any, watch: Watch) -> list[Any]:
     return [session.declare_subscriber(k, f) for k, f in subs]
 
 
-def _terminate(procs: list[subprocess.Popen]) -> None:
-    """SIGTERM each, then wait up to STOP_GRACE_S for them all; kill what is left."""
+def stop_processes(procs: Sequence[subprocess.Popen], grace_s: float = STOP_GRACE_S) -> None:
+    """SIGTERM each in the order given, then wait up to ``grace_s`` for them all; SIGKILL
+    whoever outstays, with its process group when it leads one (as the launcher's do)."""
     for p in procs:
         if p.poll() is None:
             p.send_signal(signal.SIGTERM)
-    deadline = time.monotonic() + STOP_GRACE_S
+    deadline = time.monotonic() + grace_s
     for p in procs:
         try:
             p.wait(timeout=max(0.1, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
+            with contextlib.suppress(ProcessLookupError):
+                if os.getpgid(p.pid) == p.pid:
+                    os.killpg(p.pid, signal.SIGKILL)
+                else:
+                    p.kill()
             p.wait()
 
 
@@ -111,9 +116,8 @@ class Mission:
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.mav_port = free_port(socket.SOCK_DGRAM)
         self.actions = schedule(sc.faults)
-        self.injecting: list[Injector] = []  # the mesh faults still in their window
         self.faults: list[dict[str, Any]] = []  # what was done, for the report
-        self.injected: list[tuple[dict[str, Any], Injector]] = []  # their records
+        self.injected: list[tuple[dict[str, Any], Injector]] = []  # mesh faults, their records
 
     # ------------------------------------------------------------------ processes
     def _start(self, name: str, *args: str) -> None:
@@ -195,7 +199,6 @@ class Mission:
             return  # reported with its stop
         else:
             inj = Injector(f, self.sc.seed)
-            self.injecting.append(inj)
             self.injected.append((done, inj))
             done["until_s"] = round(inj.until_s, 3)
         self.faults.append(done)
@@ -204,11 +207,12 @@ class Mission:
         t = self.watch.t
         while self.actions and self.actions[0].at_s <= t:
             self._act(self.actions.pop(0))
-        for inj in self.injecting:
+        for _, inj in self.injected:
+            if inj.done:
+                continue
             for key, payload in inj.due(t):
                 # block rather than drop under load: each one injected must be one received
                 session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
-        self.injecting = [i for i in self.injecting if not i.done]
 
     def _scenario_faults(self) -> list[dict[str, Any]]:
         """The faults the sim and the emulator carry out, as the scenario times them."""
@@ -256,8 +260,8 @@ class Mission:
         if gcs is not None and gcs.poll() is None:
             gcs.send_signal(signal.SIGCONT)  # a stopped process cannot take SIGTERM
         agents = [p for n, p in self.procs.items() if n.startswith("agent")]
-        _terminate(agents)
-        _terminate([self.procs[n] for n in ("acoustic", "gcs", "sim") if n in self.procs])
+        stop_processes(agents)
+        stop_processes([self.procs[n] for n in ("acoustic", "gcs", "sim") if n in self.procs])
         for rid in self.robots:
             if f"agent{rid}" in self.procs:  # none were started if the sim was not
                 self._reap(rid)

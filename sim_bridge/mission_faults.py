@@ -86,21 +86,22 @@ class Injector:
     def until_s(self) -> float:
         return self.fault.at_s + self.fault.duration_s
 
+    def _total_by(self, t: float) -> int:
+        """How many messages the window holds up to ``t`` (one at its start)."""
+        f = self.fault
+        return 0 if t < f.at_s else math.floor((min(t, self.until_s) - f.at_s) * f.rate_hz) + 1
+
     def due(self, t: float) -> list[tuple[str, bytes]]:
         """(key expression, payload) of every message due by ``t``, in order."""
-        f = self.fault
-        if t < f.at_s:
-            return []
-        total = math.floor((min(t, self.until_s) - f.at_s) * f.rate_hz) + 1
         out = []
-        while self.sent < total:
-            out.append(self._one(f.at_s + self.sent / f.rate_hz))
+        while self.sent < self._total_by(t):
+            out.append(self._one(self.fault.at_s + self.sent / self.fault.rate_hz))
             self.sent += 1
         return out
 
     @property
     def done(self) -> bool:
-        return self.sent >= math.floor(self.fault.duration_s * self.fault.rate_hz) + 1
+        return self.sent >= self._total_by(self.until_s)
 
     def _one(self, t: float) -> tuple[str, bytes]:
         robot = self.fault.robot
