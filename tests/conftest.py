@@ -1,4 +1,3 @@
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -6,6 +5,9 @@ from pathlib import Path
 import can
 import can.util
 import pytest
+
+# the launcher's, for the tests too (the alias marks it as conftest's to hand out)
+from sim_bridge.mission import free_port as free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
@@ -24,13 +26,6 @@ def no_can_config(monkeypatch):
 @pytest.fixture
 def paper_text() -> str:
     return (SCENARIOS / "paper.toml").read_text()
-
-
-def free_port(kind: int = socket.SOCK_STREAM) -> int:
-    """A free port on 127.0.0.1 (TCP by default)."""
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def small_scenario(robots: str, extra: str = "") -> str:

@@ -16,6 +16,7 @@ import can
 import can.util
 import pytest
 import zenoh
+from conftest import free_port
 
 from protocol import topics as T
 from protocol.can_bus import CanBusError, describe, open_bus
@@ -30,12 +31,6 @@ GARBAGE = [
     b"\xc1not msgpack",
     T.CAN.encode(CanFrame(1, 0, 0.0, 5, False, False, False, False, 9, bytes(9))),
 ]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _frame(k: int, i: int) -> can.Message:
@@ -129,7 +124,7 @@ bus.shutdown()
 
 
 def test_10k_frames_between_two_processes_in_order_none_lost():
-    ep = f"tcp/127.0.0.1:{_free_port()}"
+    ep = f"tcp/127.0.0.1:{free_port()}"
     proc = subprocess.Popen(
         [sys.executable, "-c", RECEIVER, ep, str(N_FRAMES), "2", str(len(GARBAGE))],
         stdout=subprocess.PIPE,
@@ -269,7 +264,7 @@ def _logger(tmp_path, mode: str, ep: str) -> subprocess.Popen:
 
 @pytest.mark.parametrize("mode", ["bus_kwargs", "env", "can_conf"])
 def test_python_can_logger_prints_frames_from_another_process(tmp_path, mode):
-    ep = f"tcp/127.0.0.1:{_free_port()}"
+    ep = f"tcp/127.0.0.1:{free_port()}"
     bus = ZenohBus(1, listen=ep, connect="")
     proc = _logger(tmp_path, mode, ep)
     lines = _lines(proc)

@@ -9,6 +9,7 @@ import time
 from collections import Counter
 
 import pytest
+from conftest import free_port
 from pymavlink.dialects.v20 import common as mav
 
 from protocol.acoustic import Stage as AcousticStage
@@ -65,12 +66,6 @@ OTHER_KEY = bytes([0xA5]) * 32
 TIMEOUT_S = 2.0
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def recv_type(link: Link, kind: str, timeout: float = TIMEOUT_S) -> Frame:
     deadline = time.monotonic() + timeout
     while (remaining := deadline - time.monotonic()) > 0:
@@ -88,7 +83,7 @@ class Net:
     """A ground station on udpin, robot 1 on udpout to it, and whatever else a test opens."""
 
     def __init__(self) -> None:
-        self.gcs_url = f"udpin:127.0.0.1:{free_udp_port()}"
+        self.gcs_url = f"udpin:127.0.0.1:{free_port(socket.SOCK_DGRAM)}"
         self._links: list[Link] = []
 
     def start(self) -> None:
@@ -281,7 +276,7 @@ def test_ground_station_tells_signed_unsigned_and_bad_robots_apart(net):
 def test_keyless_monitor_still_decodes_signed_telemetry(net):
     # What MAVProxy or QGroundControl without the key do: read signed frames unchecked.
     monitor = net.open(
-        f"udpin:127.0.0.1:{free_udp_port()}",
+        f"udpin:127.0.0.1:{free_port(socket.SOCK_DGRAM)}",
         GCS_SYSID,
         GCS_COMPID,
         None,
@@ -302,7 +297,7 @@ def test_robot_ignores_commands_for_others_and_takes_broadcasts(net):
 
 
 def test_open_link_refuses_bad_arguments():
-    url = f"udpin:127.0.0.1:{free_udp_port()}"
+    url = f"udpin:127.0.0.1:{free_port(socket.SOCK_DGRAM)}"
     with pytest.raises(ValueError, match="sysid"):
         open_link(url, 0, ROBOT_COMPID, KEY)
     with pytest.raises(ValueError, match="needs a key"):

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import random
-import socket
 import time
 
 import msgspec
 import pytest
+from conftest import free_port
 
 from protocol import messages as m
 from protocol import topics as T
@@ -109,16 +109,10 @@ def test_config_file_keeps_multicast_off(tmp_path):
         make_config(bad)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_two_sessions_exchange_a_typed_message_on_loopback():
     import zenoh
 
-    ep = f"tcp/127.0.0.1:{_free_port()}"
+    ep = f"tcp/127.0.0.1:{free_port()}"
     hub = zenoh.open(make_config(connect=[], listen=[ep]))
     peer = zenoh.open(make_config(connect=[ep]))
     try:
