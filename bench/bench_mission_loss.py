@@ -72,7 +72,8 @@ def mission(profile: str, loss: float, seed: int, out: Path, mac: str | None = N
     )
 
 
-def _lost(outcomes: dict[str, int]) -> str:
+def lost_by_cause(outcomes: dict[str, int]) -> str:
+    """'cause n, ...' of the frames not delivered, most first; 'none' if all were."""
     lost = sorted(((n, k) for k, n in outcomes.items() if k != "delivered"), reverse=True)
     return ", ".join(f"{k} {n}" for n, k in lost) or "none"
 
@@ -88,7 +89,7 @@ def _table(title: str, rows: list[tuple[str, Outcome]]) -> None:
         print(
             f"| {x} | {o.seed} | {f'yes, robot {o.by}' if o.locked else 'no'} | {when} "
             f"| {o.sim_s:.1f} "
-            f"| {o.wall_s:.1f} | {o.outcomes.get('delivered', 0)} | {_lost(o.outcomes)} |"
+            f"| {o.wall_s:.1f} | {o.outcomes.get('delivered', 0)} | {lost_by_cause(o.outcomes)} |"
         )
 
 

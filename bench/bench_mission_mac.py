@@ -13,7 +13,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from bench.bench_mission_loss import FIRST_SEED, Outcome, mission
+from bench.bench_mission_loss import FIRST_SEED, Outcome, lost_by_cause, mission
 from bench.mission_procs import exit_on_sigterm
 from protocol.scenario import MACS, MODEM_PROFILES
 
@@ -30,13 +30,12 @@ def _names(text: str, known: tuple[str, ...], flag: str) -> list[str]:
 
 def _row(profile: str, mac: str, o: Outcome) -> str:
     total = sum(o.outcomes.values())
-    lost = sorted(((n, k) for k, n in o.outcomes.items() if k != "delivered"), reverse=True)
     when = f"{o.time_s:.1f}" if o.time_s is not None else "–"
     delivered = o.outcomes.get("delivered", 0)
     return (
         f"| {profile} | {mac} | {o.seed} | {f'yes, robot {o.by}' if o.locked else 'no'} "
         f"| {when} | {o.wall_s:.1f} | {delivered} of {total} ({delivered / max(1, total):.0%}) "
-        f"| {', '.join(f'{k} {n}' for n, k in lost) or 'none'} |"
+        f"| {lost_by_cause(o.outcomes)} |"
     )
 
 
