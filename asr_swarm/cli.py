@@ -23,11 +23,11 @@ LOG_LEVELS = ["DEBUG", "INFO", "WARNING", "ERROR"]
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "validate": ("asr_swarm.validate", "check a scenario file and print its summary"),
-    "sim": ("sim_bridge.sim_cli", "the sim bridge: the robots and the water on the mesh"),
+    "sim": ("sim_bridge.world.cli", "the sim bridge: the robots and the water on the mesh"),
     "agent": ("firmware_py.agent_cli", "one robot's onboard agent"),
     "acoustic": ("sim_bridge.acoustic.cli", "the acoustic-link emulator between the modems"),
     "study": ("sim_bridge.study.cli", "compare search methods in fast time over many runs"),
-    "mission": ("sim_bridge.mission_cli", "run every process of a mission and write its report"),
+    "mission": ("sim_bridge.mission.cli", "run every process of a mission and write its report"),
     "gcs": ("groundstation.cli", "the ground station: watch and command the swarm over MAVLink"),
 }
 

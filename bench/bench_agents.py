@@ -16,7 +16,7 @@ import numpy as np
 from bench.mission_procs import PAPER, Mesh, Procs, exit_on_sigterm, start_swarm
 from protocol import messages as m
 from protocol import topics as T
-from sim_bridge.mission import free_port
+from sim_bridge.mission.procs import free_port
 
 
 def _at(truth: list[m.Truth], times: np.ndarray, t: float) -> tuple[float, float, float]:

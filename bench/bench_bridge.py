@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from sim_bridge.mission import free_port
+from sim_bridge.mission.procs import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -38,7 +38,7 @@ from bench.mission_procs import (
 from protocol import messages as m
 from protocol import topics as T
 from protocol.mission_key import write_key
-from sim_bridge.mission import free_port
+from sim_bridge.mission.procs import free_port
 
 NS = (6, 9, 12, 15, 18, 21)
 AIM = 20  # the issue's

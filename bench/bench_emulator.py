@@ -21,8 +21,8 @@ from protocol import messages as m
 from protocol import topics as T
 from protocol.acoustic import Stage, Status, StatusFlag, encode
 from protocol.mission_key import default_key
-from protocol.zenoh_config import make_config
-from sim_bridge.mission import free_port
+from protocol.transport.zenoh_config import make_config
+from sim_bridge.mission.procs import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 SECONDS = 30.0

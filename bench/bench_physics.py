@@ -1,4 +1,4 @@
-"""Step rate of the rigid-body physics (``sim_bridge.physics``), in one thread.
+"""Step rate of the rigid-body physics (``sim_bridge.world.physics``), in one thread.
 
 Run as ``python -m bench.bench_physics``. Two ways of driving it:
 
@@ -25,7 +25,7 @@ import numpy as np
 
 from protocol.scenario import Robot, Scenario, load_scenario
 from protocol.vehicle import JET_AZIMUTH_RAD
-from sim_bridge.physics import Physics
+from sim_bridge.world.physics import Physics
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 RATE_HZ = 400.0

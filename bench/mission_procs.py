@@ -28,8 +28,8 @@ from typing import IO, Any, Self
 
 from protocol import topics as T
 from protocol.scenario import parse_scenario
-from protocol.zenoh_config import make_config
-from sim_bridge.mission import stop_processes
+from protocol.transport.zenoh_config import make_config
+from sim_bridge.mission.procs import stop_processes
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper.toml"

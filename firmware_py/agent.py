@@ -10,7 +10,7 @@
 | status    | 1 Hz   | 5 ms   | loop figures and counters on the mesh                       |
 
 The agent starts disarmed with its thrusters disabled. It runs on the sim's clock ticks
-(``firmware_py.clock``); in lockstep it acknowledges each tick once its tasks are done,
+(``protocol.clock``); in lockstep it acknowledges each tick once its tasks are done,
 with the counts of CAN and modem frames it has sent. A watchdog thread disables the
 thrusters if the fast loop stops for 2 s.
 """
@@ -29,7 +29,6 @@ from typing import Any
 import can
 import numpy as np
 
-from firmware_py.clock import TickClock
 from firmware_py.config import AgentConfig
 from firmware_py.control.allocation import JetCommand, allocate, setpoints
 from firmware_py.control.controller import Controller
@@ -39,17 +38,16 @@ from firmware_py.estimation.ekf import NavEkf
 from firmware_py.estimation.health import EkfHealth
 from firmware_py.failsafe import Action, Failsafes
 from firmware_py.scheduler import Scheduler, Task
-from firmware_py.search import BrainConfig, BrainInput, TargetFlag, make_brain
+from firmware_py.search import BrainConfig, BrainInput, EventKind, TargetFlag, make_brain
 from protocol import mavlink as mp
 from protocol import messages as m
 from protocol import thrusters
 from protocol.acoustic import FrameError, Stage, StatusFlag, decode
+from protocol.clock import TickClock
 from protocol.thrusters import CanFrameError, EscFault, EscHeartbeat, EscStatus
 
 log = logging.getLogger("asr.agent")
 
-STALL_S = 2.0  # the watchdog disables the thrusters when the loop takes no tick this long
-ESC_HEARTBEAT_TIMEOUT_S = 3.0
 MODEM_WAIT_S = 1.0  # lockstep: how long the stage loop waits for the acoustic emulator
 
 
@@ -90,7 +88,9 @@ class Agent:
             sigma_position_m=1.0,  # the launch position is known to about a metre
         )
         self.health = EkfHealth()
-        self.controller = Controller(cfg.model, water_density_kg_m3=cfg.water_density_kg_m3)
+        self.controller = Controller(
+            cfg.model, cfg.control, water_density_kg_m3=cfg.water_density_kg_m3
+        )
         self.brain = make_brain(
             cfg.method,
             BrainConfig(
@@ -105,7 +105,7 @@ class Agent:
                 seed=cfg.seed,
             ),
         )
-        self.failsafes = Failsafes.standard(cfg.gcs_loss_action)
+        self.failsafes = Failsafes.standard(cfg.gcs_loss_action, cfg.failsafe)
         self.clock = TickClock()
         self.scheduler = Scheduler(
             [
@@ -236,7 +236,7 @@ class Agent:
                 self.last.esc_heartbeat = t
         heartbeat_ok = (
             self.last.esc_heartbeat is not None
-            and t - self.last.esc_heartbeat < ESC_HEARTBEAT_TIMEOUT_S
+            and t - self.last.esc_heartbeat < self.cfg.failsafe.esc_heartbeat_timeout_s
         )
         if heartbeat_ok and not self.esc_faults:
             self.last.esc = t
@@ -344,11 +344,11 @@ class Agent:
     def _report_events(self) -> None:
         for ev in self.brain.events[self._n_events :]:
             d = ev.data
-            if ev.kind == "notice":
+            if ev.kind is EventKind.NOTICE:
                 self._texts.append(mp.noticed_text(d["intensity"]))
-            elif ev.kind in ("award", "join"):
+            elif ev.kind in (EventKind.AWARD, EventKind.JOIN):
                 self._texts.append(mp.alliance_text(d["members"]))
-            elif ev.kind == "lock":
+            elif ev.kind is EventKind.LOCK:
                 self._texts.append(mp.locked_text(d["position"]))
         self._n_events = len(self.brain.events)
 
@@ -394,7 +394,10 @@ class Agent:
 
     def _watch(self) -> None:
         while not self._stop.wait(0.2):
-            if time.monotonic() - self._loop_wall > STALL_S and self.armed:
+            if (
+                time.monotonic() - self._loop_wall > self.cfg.failsafe.stall_timeout_s
+                and self.armed
+            ):
                 self.counters["stall_watchdog"] += 1
                 self._disable_thrusters()
 

@@ -11,11 +11,11 @@ from pathlib import Path
 
 from firmware_py.failsafe import Action
 from firmware_py.search import METHODS
-from protocol import zenoh_config
 from protocol.errors import InputError
 from protocol.mavlink import AGENT_URL
 from protocol.mission_key import default_key, load_key
 from protocol.scenario import load_scenario
+from protocol.transport import zenoh_config
 
 
 def _point(text: str) -> tuple[float, float, float]:
@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     from firmware_py.agent import Agent
     from firmware_py.config import from_scenario
     from firmware_py.drivers.mavlink_io import MavlinkIO
-    from protocol.can_bus import describe, open_bus
+    from protocol.transport.can_bus import describe, open_bus
 
     log = logging.getLogger("asr.agent")
     if not args.key:

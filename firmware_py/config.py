@@ -2,7 +2,8 @@
 
 The scenario file also holds the targets and obstacles; ``from_scenario`` copies only
 what a robot may know (its id, the roster and launch positions, the search box, its own
-model and sensors, the signal thresholds), so nothing downstream can reach the rest.
+model and sensors, the signal thresholds, the search, control and failsafe settings), so
+nothing downstream can reach the rest.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from dataclasses import dataclass, field
 
 from firmware_py.failsafe import Action
 from firmware_py.search import SearchParams, SignalModel
-from protocol.scenario import RobotModel, Scenario, Sensors
+from protocol.scenario import ControlGains, FailsafeTimeouts, RobotModel, Scenario, Sensors
 
 
 @dataclass(frozen=True)
@@ -30,6 +31,8 @@ class AgentConfig:
     seed: int
     method: str = "iabc"
     params: SearchParams = field(default_factory=SearchParams)
+    control: ControlGains = field(default_factory=ControlGains)
+    failsafe: FailsafeTimeouts = field(default_factory=FailsafeTimeouts)
     gcs_loss_action: Action = Action.HOLD
 
 
@@ -49,5 +52,8 @@ def from_scenario(sc: Scenario, robot_id: int, key: bytes, **extra: object) -> A
         water_density_kg_m3=sc.world.water_density_kg_m3,
         key=key,
         seed=sc.seed,
+        params=sc.search,
+        control=sc.control,
+        failsafe=sc.failsafe,
         **extra,  # type: ignore[arg-type]
     )

@@ -11,6 +11,8 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass, field
 
+from protocol.scenario import FailsafeTimeouts
+
 
 class Action(enum.IntEnum):
     """In rising severity: the agent does the most severe action any tripped rule asks."""
@@ -46,14 +48,20 @@ class Failsafes:
     rules: dict[str, Rule] = field(default_factory=dict)
 
     @classmethod
-    def standard(cls, gcs_loss_action: Action = Action.HOLD) -> Failsafes:
-        """The agent's rules (the names are the STATUSTEXT names)."""
+    def standard(
+        cls,
+        gcs_loss_action: Action = Action.HOLD,
+        timeouts: FailsafeTimeouts | None = None,
+    ) -> Failsafes:
+        """The agent's rules (the names are the STATUSTEXT names), timed by the scenario's
+        ``[failsafe]`` table."""
+        to = timeouts or FailsafeTimeouts()
         rules = [
-            Rule("gcs_lost", 5.0, gcs_loss_action),  # ground-station heartbeat, once seen
-            Rule("ekf", 2.0, Action.SURFACE),  # EKF unhealthy
-            Rule("esc", 0.5, Action.SURFACE),  # an ESC fault bit, or its heartbeat gone
-            Rule("sensor", 1.0, Action.STOP),  # the IMU silent: no attitude, no prediction
-            Rule("stall", 2.0, Action.STOP),  # the fast loop stopped
+            Rule("gcs_lost", to.gcs_lost_timeout_s, gcs_loss_action),  # heartbeat, once seen
+            Rule("ekf", to.ekf_timeout_s, Action.SURFACE),  # EKF unhealthy
+            Rule("esc", to.esc_timeout_s, Action.SURFACE),  # an ESC fault bit, or no heartbeat
+            Rule("sensor", to.sensor_timeout_s, Action.STOP),  # the IMU silent: no prediction
+            Rule("stall", to.stall_timeout_s, Action.STOP),  # the fast loop stopped
         ]
         return cls({r.name: r for r in rules})
 

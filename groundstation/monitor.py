@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from protocol import mavlink as mp
 from protocol.acoustic import Stage
-from protocol.mavlink_link import Signature
+from protocol.transport.mavlink_link import Signature
 
 LINK_LOST_S = 5.0  # a robot is lost after this long without a HEARTBEAT
 

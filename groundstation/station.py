@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import common as mav
 from groundstation.commands import parse_command
 from groundstation.monitor import LogEvent, Monitor
 from protocol import mavlink as mp
-from protocol.mavlink_link import Link, open_link, send_command
+from protocol.transport.mavlink_link import Link, open_link, send_command
 
 HEARTBEAT_PERIOD_S = 1.0
 GREET = ("appeared", "back")  # the events that send a heartbeat out of turn

@@ -1,6 +1,6 @@
 """The MAVLink mapping: which common-dialect message carries what, robot to ground station.
 
-Data plus tiny helpers; ``protocol.mavlink_link`` opens the signed connections. One system
+Data plus tiny helpers; ``protocol.transport.mavlink_link`` opens the signed connections. One system
 per robot (sysid = robot id, component MAV_COMP_ID_AUTOPILOT1); the ground station is
 sysid 255.
 

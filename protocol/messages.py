@@ -138,6 +138,11 @@ class LoopFigures(_Msg):
     run_max_ms: float = 0.0
 
 
+# The agent's failsafe rules by name (firmware_py.failsafe), as its status and STATUSTEXT
+# name them: the report lists every one, 0 trips included.
+FAILSAFE_RULES = ("gcs_lost", "ekf", "esc", "sensor", "stall")
+
+
 class AgentStatus(_Msg):
     t: float
     id: int

@@ -6,6 +6,6 @@ previous command back in), and ``setpoints`` into the CAN records for the ESC.
 """
 
 from firmware_py.control.allocation import JetCommand, allocate, setpoints
-from firmware_py.control.controller import Controller, Gains
+from firmware_py.control.controller import Controller
 
-__all__ = ["Controller", "Gains", "JetCommand", "allocate", "setpoints"]
+__all__ = ["Controller", "JetCommand", "allocate", "setpoints"]

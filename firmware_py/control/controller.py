@@ -41,37 +41,16 @@ so turning never starves translation.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from protocol.scenario import RobotModel
+from protocol.scenario import ControlGains, RobotModel
 from protocol.vehicle import JET_RADIUS_M, N_JETS, rotation
 
 Arr = NDArray[np.float64]
 Mode = Literal["track", "stop", "surface"]
-
-
-@dataclass(frozen=True)
-class Gains:
-    """Loop shapes in physical terms; the controller scales them by the robot model."""
-
-    position_bandwidth_rad_s: float = 0.4  # P of the square-root controller
-    braking_accel_m_s2: float = 0.1  # its deceleration limit
-    velocity_bandwidth_rad_s: float = 1.0  # P of the velocity loop, times the mass
-    velocity_integral_rad_s: float = 0.1  # corner of the PI
-    integral_limit_n: float = 1.0  # the most the integral may add
-    integral_band_m_s: float = 0.05  # integrate only within this velocity error
-    force_fraction: float = 0.75  # force cap, of N_JETS * thrust_max
-    force_filter_s: float = 0.2  # low-pass on the force: estimate noise, not nozzle slewing
-    yaw_bandwidth_rad_s: float = 1.5
-    yaw_damping_ratio: float = 1.0
-    yaw_torque_fraction: float = 0.3  # torque cap, of N_JETS * thrust_max * jet radius
-    heading_hold_radius_m: float = 1.0
-    turn_hysteresis_rad: float = math.radians(30.0)  # keep turning one way near 180 off
-    rise_speed_m_s: float = 0.25  # return_to_surface
 
 
 def _sqrt_controller(error: float, kp: float, accel: float) -> float:
@@ -96,12 +75,12 @@ class Controller:
     def __init__(
         self,
         model: RobotModel,
-        gains: Gains | None = None,
+        gains: ControlGains | None = None,
         *,
         water_density_kg_m3: float = 1025.0,
     ) -> None:
         self.model = model
-        self.gains = g = gains or Gains()
+        self.gains = g = gains or ControlGains()
         r = model.radius_m
         volume = 4.0 / 3.0 * math.pi * r**3
         self.mass_kg = model.mass_kg + model.added_mass_coefficient * water_density_kg_m3 * volume

@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from protocol import mavlink as mp
 from protocol.acoustic import Stage
-from protocol.mavlink_link import Frame, check_command, open_link, send_ack
+from protocol.transport.mavlink_link import Frame, check_command, open_link, send_ack
 
 # a command handler returns None to accept, or the reason it refuses
 Handler = Callable[[mav.MAVLink_command_long_message], mp.Refusal | None]

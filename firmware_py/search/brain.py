@@ -37,6 +37,7 @@ from firmware_py.search.types import (
     BrainInput,
     BrainOutput,
     Event,
+    EventKind,
     RobotFlag,
     TargetFlag,
     Vec,
@@ -217,7 +218,7 @@ class Brain:
         self.capture = self._capture_factory(self)
         self._set_goal(p, t)
         self._send(ac.Notice, target=_tref(ref), position=self._pos(p), intensity=_i(s))
-        self._event(t, "notice", ref=ref, position=p.tolist(), intensity=s)
+        self._event(t, EventKind.NOTICE, ref=ref, position=p.tolist(), intensity=s)
 
     def _close_auction(self, p: Vec, t: float) -> None:
         """The bid window is over: allocate, award, and (if new) start searching."""
@@ -244,7 +245,7 @@ class Brain:
         info = self.targets[op.ref]
         info.members, info.leader = members, self.id
         self._send_award()
-        self._event(t, "award", ref=op.ref, members=list(members))
+        self._event(t, EventKind.AWARD, ref=op.ref, members=list(members))
         if self.capture is not None and self.capture.own is None:
             s = self._latest if self._latest is not None else 0.0
             self._begin_search(p, fitness(p, t, s, self.knowledge, self.prm), t)
@@ -266,7 +267,7 @@ class Brain:
         self.flag = RobotFlag.FOUND
         self.pending_bids.clear()
         self._set_goal(self.targets[ref].estimate, t)
-        self._event(t, "join", ref=ref, leader=leader, members=list(members))
+        self._event(t, EventKind.JOIN, ref=ref, leader=leader, members=list(members))
 
     def _begin_search(self, p: Vec, fit: float, t: float) -> None:
         assert self.capture is not None
@@ -282,11 +283,11 @@ class Brain:
         self._share(t)
         _, best = cap.best(t)
         self._event(
-            t, "iteration", ref=a.ref, iteration=cap.iteration, fitness=fit,
+            t, EventKind.ITERATION, ref=a.ref, iteration=cap.iteration, fitness=fit,
             best=best.fitness, role=cap.role,
         )  # fmt: skip
         if cap.iteration >= self.prm.max_iterations:
-            self._event(t, "give_up", ref=a.ref, iteration=cap.iteration)
+            self._event(t, EventKind.GIVE_UP, ref=a.ref, iteration=cap.iteration)
             self.targets.pop(a.ref, None)  # may be noticed afresh later
             self._dissolve(t)
             return
@@ -315,8 +316,8 @@ class Brain:
         evaluations = self.capture.evaluations if self.capture else 0
         self._mark_locked(ref, p)
         self._event(
-            t, "lock", ref=ref, position=p.tolist(), intensity=s, iterations=iterations,
-            evaluations=evaluations,
+            t, EventKind.LOCK, ref=ref, position=p.tolist(), intensity=s,
+            iterations=iterations, evaluations=evaluations,
         )  # fmt: skip
         self._dissolve(t)
 
@@ -327,7 +328,7 @@ class Brain:
 
     def _dissolve(self, t: float) -> None:
         if self.alliance is not None:
-            self._event(t, "dissolve", ref=self.alliance.ref)
+            self._event(t, EventKind.DISSOLVE, ref=self.alliance.ref)
         self.alliance = None
         self.capture = None
         self.auction = None
@@ -433,7 +434,7 @@ class Brain:
             self.auction = None
             self.capture = None
             self.flag = RobotFlag.CRUISING
-            self._event(t, "withdraw", ref=mine.ref, to=ref)
+            self._event(t, EventKind.WITHDRAW, ref=mine.ref, to=ref)
         if info is None:
             self.targets[ref] = TargetInfo(TargetFlag.NOTICED, pos, msg.intensity, msg.src)
         self.open_notices[ref] = (msg.src, t + self.prm.bid_window_s)
@@ -475,7 +476,7 @@ class Brain:
                 if self.id in msg.members:
                     a.members = tuple(msg.members)
                 else:
-                    self._event(t, "dropped", ref=ref)
+                    self._event(t, EventKind.DROPPED, ref=ref)
                     self._dissolve(t)
             return
         if self.id in msg.members and a is None and self.auction is None:
@@ -501,7 +502,7 @@ class Brain:
             if self.targets[other].flag is TargetFlag.NOTICED and self._is_target_of(other, pos):
                 del self.targets[other]
         self._mark_locked(ref, pos)
-        self._event(t, "heard_lock", ref=ref, position=pos.tolist())
+        self._event(t, EventKind.HEARD_LOCK, ref=ref, position=pos.tolist())
         if same_as_mine:
             if mine != ref:
                 self.targets.pop(mine, None)
@@ -524,7 +525,7 @@ class Brain:
         return self.alliance.ref if self.alliance else self.auction.ref if self.auction else None
 
     # ------------------------------------------------------------------ hosts
-    def _event(self, t: float, kind: str, **data: object) -> None:
+    def _event(self, t: float, kind: EventKind, **data: object) -> None:
         self.events.append(Event(t, kind, {"robot": self.id, **data}))
 
 

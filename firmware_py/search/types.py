@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol.acoustic import Stage
+from protocol.scenario import SearchParams
 
 Vec = NDArray[np.float64]
 
@@ -67,43 +68,6 @@ class SignalModel:
 
 
 @dataclass(frozen=True)
-class SearchParams:
-    """Tuning of the strategy; defaults are those the README's figures were made with."""
-
-    alliance_size: int = 3  # the paper's alliances have three robots
-    # cruise: improved random walk (III-A)
-    step_min_m: float = 6.0
-    step_max_m: float = 14.0
-    memory_cell_m: float = 10.0
-    # a cell counts as visited once a robot passed within this fraction of the notice
-    # radius of its centre: it would have noticed a target there
-    sensed_fraction: float = 0.6
-    proposals: int = 24  # fresh candidates drawn before falling back to the nearest unvisited cell
-    t0: float = 1.0  # temperature schedule T_k = max(t_min, t0 * decay^k), k = accepted steps
-    t_decay: float = 0.97
-    t_min: float = 0.05
-    safety_margin_m: float = 3.0  # CrashCheck counts a hazard this close
-    peer_memory_s: float = 60.0  # how long a peer's reported position counts as a hazard
-    # alliance (III-B)
-    bid_window_s: float = 3.0
-    award_wait_s: float = 12.0  # a bidder that hears no award by then forgets the auction
-    award_repeats: int = 2  # the leader sends AWARD this many extra times, against loss
-    # capture (III-C)
-    # Eq. 10: the box one step reaches. Its half-width adapts to the reading: a fraction
-    # of the distance that S implies (Eq. 1 inverted), within these bounds.
-    abc_step_m: float = 6.0
-    abc_step_min_m: float = 1.0
-    abc_step_fraction: float = 0.5
-    abc_candidates: int = 8  # I-ABC's self-adaptive location selection; 1: plain Eq. 11
-    limit: int = 4  # the Limit rule: abandon a source unimproved this many iterations
-    share_max_age_s: float = 90.0
-    max_iterations: int = 80  # give the target up (and cruise again) after this many cycles
-    # motion
-    arrive_m: float = 0.5
-    status_period_s: float = 10.0
-
-
-@dataclass(frozen=True)
 class BrainConfig:
     """What a robot knows before the mission starts: itself, the roster, the box, its sensor."""
 
@@ -137,10 +101,25 @@ class BrainOutput:
     stage: Stage
 
 
+class EventKind(enum.Enum):
+    """What a brain reports to its host (the agent's STATUSTEXT, the study's figures)."""
+
+    NOTICE = "notice"  # this robot noticed a target and opened an auction
+    AWARD = "award"  # as leader, it awarded the alliance (members)
+    JOIN = "join"  # it joined an alliance it was awarded to
+    WITHDRAW = "withdraw"  # it gave its own auction up for a stronger notice of the target
+    DROPPED = "dropped"  # its leader's later award no longer names it
+    ITERATION = "iteration"  # one ABC cycle measured (iteration, fitness, best, role)
+    GIVE_UP = "give_up"  # max_iterations without a lock: the target may be noticed afresh
+    LOCK = "lock"  # it locked a target (position, intensity, iterations, evaluations)
+    HEARD_LOCK = "heard_lock"  # another robot's LOCKED
+    DISSOLVE = "dissolve"  # its alliance is over
+
+
 @dataclass(frozen=True)
 class Event:
-    """Something a host may log or plot: notice, award, join, iteration, lock, dissolve."""
+    """Something a host may log or plot."""
 
     t: float
-    kind: str
+    kind: EventKind
     data: dict[str, Any]

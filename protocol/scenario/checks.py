@@ -63,6 +63,7 @@ def check(sc: Scenario) -> None:
     _check_models(sc)
     _check_placements(sc)
     _check_faults(sc)
+    _check_settings(sc)
 
 
 def _check_world(sc: Scenario) -> None:
@@ -245,3 +246,56 @@ def _check_groups(key: str, groups: list[list[int]], ids: set[int]) -> None:
             if rid in placed:
                 raise ScenarioError(f"{key}[{g}]", f"robot {rid} is in more than one group")
             placed.add(rid)
+
+
+# [search] keys that count something: at least this many
+_SEARCH_COUNTS = {
+    "alliance_size": 1,
+    "proposals": 1,
+    "award_repeats": 0,
+    "abc_candidates": 1,
+    "limit": 1,
+    "max_iterations": 1,
+}
+_SEARCH_FRACTIONS = ("sensed_fraction", "abc_step_fraction", "t_decay")
+_CONTROL_FRACTIONS = ("force_fraction", "yaw_torque_fraction")
+_CONTROL_NON_NEGATIVE = ("integral_limit_n", "force_filter_s", "heading_hold_radius_m")
+
+
+def _check_settings(sc: Scenario) -> None:
+    """[search], [control] and [failsafe]: counts whole and large enough, the rest positive
+    (or a fraction, where the key is one), and the pairs in order."""
+    s = sc.search
+    for name in s.__struct_fields__:
+        key, value = f"search.{name}", getattr(s, name)
+        if name in _SEARCH_COUNTS:
+            if value < _SEARCH_COUNTS[name]:
+                raise ScenarioError(key, f"must be at least {_SEARCH_COUNTS[name]}, got {value}")
+        elif name in _SEARCH_FRACTIONS:
+            _positive(key, value)
+            _fraction(key, value)
+        else:
+            _positive(key, value)
+    if s.step_max_m < s.step_min_m:
+        raise ScenarioError(
+            "search.step_max_m", f"must be at least search.step_min_m ({s.step_min_m})"
+        )
+    if s.abc_step_m < s.abc_step_min_m:
+        raise ScenarioError(
+            "search.abc_step_m", f"must be at least search.abc_step_min_m ({s.abc_step_min_m})"
+        )
+    if s.t0 < s.t_min:
+        raise ScenarioError("search.t0", f"must be at least search.t_min ({s.t_min})")
+    c = sc.control
+    for name in c.__struct_fields__:
+        key, value = f"control.{name}", getattr(c, name)
+        if name in _CONTROL_NON_NEGATIVE:
+            _non_negative(key, value)
+        else:
+            _positive(key, value)
+            if name in _CONTROL_FRACTIONS:
+                _fraction(key, value)
+    if c.turn_hysteresis_rad >= math.pi:
+        raise ScenarioError("control.turn_hysteresis_rad", "must be less than pi")
+    for name in sc.failsafe.__struct_fields__:
+        _positive(f"failsafe.{name}", getattr(sc.failsafe, name))

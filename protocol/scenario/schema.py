@@ -11,6 +11,7 @@ surface corner of the world box; distances in metres, times in seconds.
 
 from __future__ import annotations
 
+import math
 from typing import Literal, get_args
 
 import msgspec
@@ -137,6 +138,75 @@ class Acoustic(_Table):
     preamble_s: float | None = None
     sound_speed_m_s: float | None = None  # else computed from the water (Mackenzie 1981)
     mac: str | None = None  # one of MACS; else the profile's
+
+
+class SearchParams(_Table):
+    """``[search]``: tuning of the strategy (firmware_py.search); defaults are those the
+    README's figures were made with."""
+
+    alliance_size: int = 3  # the paper's alliances have three robots
+    # cruise: improved random walk (III-A)
+    step_min_m: float = 6.0
+    step_max_m: float = 14.0
+    memory_cell_m: float = 10.0
+    # a cell counts as visited once a robot passed within this fraction of the notice
+    # radius of its centre: it would have noticed a target there
+    sensed_fraction: float = 0.6
+    proposals: int = 24  # fresh candidates drawn before falling back to the nearest unvisited cell
+    t0: float = 1.0  # temperature schedule T_k = max(t_min, t0 * decay^k), k = accepted steps
+    t_decay: float = 0.97
+    t_min: float = 0.05
+    safety_margin_m: float = 3.0  # CrashCheck counts a hazard this close
+    peer_memory_s: float = 60.0  # how long a peer's reported position counts as a hazard
+    # alliance (III-B)
+    bid_window_s: float = 3.0
+    award_wait_s: float = 12.0  # a bidder that hears no award by then forgets the auction
+    award_repeats: int = 2  # the leader sends AWARD this many extra times, against loss
+    # capture (III-C)
+    # Eq. 10: the box one step reaches. Its half-width adapts to the reading: a fraction
+    # of the distance that S implies (Eq. 1 inverted), within these bounds.
+    abc_step_m: float = 6.0
+    abc_step_min_m: float = 1.0
+    abc_step_fraction: float = 0.5
+    abc_candidates: int = 8  # I-ABC's self-adaptive location selection; 1: plain Eq. 11
+    limit: int = 4  # the Limit rule: abandon a source unimproved this many iterations
+    share_max_age_s: float = 90.0
+    max_iterations: int = 80  # give the target up (and cruise again) after this many cycles
+    # motion
+    arrive_m: float = 0.5
+    status_period_s: float = 10.0
+
+
+class ControlGains(_Table):
+    """``[control]``: the controller's loop shapes in physical terms
+    (firmware_py.control.controller); it scales them by the robot model."""
+
+    position_bandwidth_rad_s: float = 0.4  # P of the square-root controller
+    braking_accel_m_s2: float = 0.1  # its deceleration limit
+    velocity_bandwidth_rad_s: float = 1.0  # P of the velocity loop, times the mass
+    velocity_integral_rad_s: float = 0.1  # corner of the PI
+    integral_limit_n: float = 1.0  # the most the integral may add
+    integral_band_m_s: float = 0.05  # integrate only within this velocity error
+    force_fraction: float = 0.75  # force cap, of N_JETS * thrust_max
+    force_filter_s: float = 0.2  # low-pass on the force: estimate noise, not nozzle slewing
+    yaw_bandwidth_rad_s: float = 1.5
+    yaw_damping_ratio: float = 1.0
+    yaw_torque_fraction: float = 0.3  # torque cap, of N_JETS * thrust_max * jet radius
+    heading_hold_radius_m: float = 1.0
+    turn_hysteresis_rad: float = math.radians(30.0)  # keep turning one way near 180 off
+    rise_speed_m_s: float = 0.25  # return_to_surface
+
+
+class FailsafeTimeouts(_Table):
+    """``[failsafe]``: how long each failsafe rule's cause must last before it trips
+    (firmware_py.failsafe), in sim seconds."""
+
+    gcs_lost_timeout_s: float = 5.0  # the ground station's heartbeat, once it was heard
+    ekf_timeout_s: float = 2.0  # the EKF unhealthy
+    esc_timeout_s: float = 0.5  # an ESC fault bit, or the ESC heartbeat gone
+    esc_heartbeat_timeout_s: float = 3.0  # the ESC heartbeat counts as gone after this
+    sensor_timeout_s: float = 1.0  # the IMU silent
+    stall_timeout_s: float = 2.0  # the fast loop took no tick
 
 
 class _Fault(_Table, tag_field="kind"):
@@ -281,6 +351,9 @@ class Scenario(_Table):
     sensors: Sensors = Sensors()
     acoustic: Acoustic | None = None
     faults: list[Fault] = []
+    search: SearchParams = SearchParams()
+    control: ControlGains = ControlGains()
+    failsafe: FailsafeTimeouts = FailsafeTimeouts()
 
     def robot(self, robot_id: int) -> Robot:
         """The robot with this id (KeyError if none)."""

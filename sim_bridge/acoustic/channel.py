@@ -45,7 +45,7 @@ from sim_bridge.acoustic.faults import Faults, Impairment, impairments_from
 from sim_bridge.acoustic.link_budget import Environment
 from sim_bridge.acoustic.profiles import ModemProfile, profile_for
 from sim_bridge.acoustic.queues import DEFAULT_RULES, QueueRule, TxQueue
-from sim_bridge.water import sound_speed_mackenzie
+from sim_bridge.world.water import sound_speed_mackenzie
 
 Vec3 = tuple[float, float, float]
 Link = tuple[int, int]

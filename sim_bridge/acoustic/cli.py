@@ -8,9 +8,9 @@ import math
 import signal
 import threading
 
-from protocol import zenoh_config
 from protocol.errors import InputError
 from protocol.scenario import load_scenario
+from protocol.transport import zenoh_config
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from firmware_py.clock import TickClock
 from protocol import messages as m
 from protocol import topics as T
+from protocol.clock import TickClock
 from protocol.scenario import Scenario
 from sim_bridge.acoustic.channel import AcousticChannel, Delivery
 from sim_bridge.acoustic.faults import from_fault

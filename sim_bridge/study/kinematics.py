@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol.scenario import Scenario, intensity
-from sim_bridge.raycast import ranges
+from sim_bridge.world.raycast import ranges
 
 Arr = NDArray[np.float64]
 

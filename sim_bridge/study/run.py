@@ -14,7 +14,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from firmware_py.search import BrainConfig, BrainInput, SearchParams, SignalModel, make_brain
+from firmware_py.search import (
+    BrainConfig,
+    BrainInput,
+    EventKind,
+    SearchParams,
+    SignalModel,
+    make_brain,
+)
 from protocol.mission_key import default_key
 from protocol.scenario import Scenario, radius_for
 from sim_bridge.acoustic.channel import AcousticChannel
@@ -28,7 +35,7 @@ class RunOptions:
     delay_s: float = 0.0
     loss: float = 0.0
     trace_every_s: float = 0.0  # 0: no position trace
-    params: SearchParams = field(default_factory=SearchParams)
+    params: SearchParams | None = None  # None: the scenario's [search]
 
 
 @dataclass
@@ -83,7 +90,7 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
                 key=key,
                 speed_m_s=sc.robot_model.max_speed_m_s,
                 robot_radius_m=sc.robot_model.radius_m,
-                params=opts.params,
+                params=opts.params or sc.search,
                 seed=seed,
             ),
         )
@@ -131,7 +138,7 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
             for frame in out.frames:
                 channel.send(t, ids[i], frame)
             for ev in brain.events[n_events:]:
-                if ev.kind == "lock":
+                if ev.kind is EventKind.LOCK:
                     k = _target_at(swarm, i, lock_r)
                     if k is not None and locked_at[k] is None:
                         locked_at[k] = t
@@ -163,7 +170,9 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
         frames_lost=channel.lost,
         trace=trace,
         fitness_curves=_fitness_curves(brains),
-        lock_positions=[e.data["position"] for b in brains for e in b.events if e.kind == "lock"],
+        lock_positions=[
+            e.data["position"] for b in brains for e in b.events if e.kind is EventKind.LOCK
+        ],
     )
 
 
@@ -178,7 +187,7 @@ def _fitness_curves(brains: list) -> dict[str, list[tuple[int, float]]]:
     curves: dict[str, list[tuple[int, float]]] = {}
     for b in brains:
         for e in b.events:
-            if e.kind == "iteration":
+            if e.kind is EventKind.ITERATION:
                 owner, number = e.data["ref"]
                 key = f"robot {e.data['robot']}, target {owner}.{number}"
                 curves.setdefault(key, []).append((e.data["iteration"], e.data["best"]))

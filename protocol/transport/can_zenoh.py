@@ -1,0 +1,202 @@
+"""A python-can interface that carries a CAN bus on this host's Zenoh mesh (DESIGN.md §5).
+
+The fallback transport where the kernel has no vcan. Registered as the ``asr_zenoh``
+interface through python-can's ``can.interface`` entry point, so any python-can tool
+works on it::
+
+    bus = can.Bus(interface="asr_zenoh", channel=3)            # robot 3's bus
+    python -m can.logger -i asr_zenoh -c 3 --bus-kwargs connect=tcp/127.0.0.1:7447
+
+The channel is the robot id; every Bus on a channel hears every other one on it, as on
+a wire (key ``asr/can/<id>``, message ``CanFrame``). A Bus never hears its own frames
+unless ``receive_own_messages=True``. Frames keep their order per sender (Zenoh keeps
+order per publisher; the publisher is reliable and blocks rather than drops when its
+queue is full). Counters: ``rejected`` (payloads that are not a valid frame, dropped),
+``lost`` (gaps in a sender's ``seq``), ``reordered`` (a ``seq`` at or below the last one
+seen), ``overflow`` (frames dropped, oldest first, because nobody read them).
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import random
+import threading
+import time
+from collections import deque
+from collections.abc import Sequence
+from typing import Any
+
+import can
+import zenoh
+
+from protocol.messages import CanFrame
+from protocol.topics import CAN
+from protocol.transport.zenoh_config import make_config
+
+Endpoints = Sequence[str] | str | None
+
+
+def _endpoints(value: Endpoints) -> list[str] | None:
+    """An endpoint list from a list or a comma-separated string ("" is an empty list)."""
+    if value is None:
+        return None
+    if isinstance(value, str):
+        return [ep.strip() for ep in value.split(",") if ep.strip()]
+    return list(value)
+
+
+def _robot_id(channel: can.typechecking.Channel) -> int:
+    try:
+        robot_id = int(channel)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"asr_zenoh channel must be a robot id, got {channel!r}") from None
+    if robot_id < 0:
+        raise ValueError(f"asr_zenoh channel must be a robot id >= 0, got {robot_id}")
+    return robot_id
+
+
+class ZenohBus(can.BusABC):
+    """One robot's CAN bus on the Zenoh mesh.
+
+    :param channel: the robot id (int, or a str of digits as the python-can tools give it).
+    :param receive_own_messages: hear the frames this Bus sends, as socketcan can.
+    :param zenoh_config: a json5 Zenoh config file (multicast scouting is forced off).
+    :param connect: endpoints to connect to, a list or a comma-separated string; overrides
+        the file's. Without file and endpoints: ``protocol.zenoh_config.DEFAULT_ENDPOINT``.
+    :param listen: endpoints to listen on, likewise.
+    :param session: an open ``zenoh.Session`` to use instead of opening one; it is left
+        open by ``shutdown()`` (its owner closes it).
+    :param rx_queue_size: frames held for ``recv``; when full the oldest is dropped.
+    """
+
+    def __init__(
+        self,
+        channel: can.typechecking.Channel,
+        can_filters: can.typechecking.CanFilters | None = None,
+        receive_own_messages: bool = False,
+        zenoh_config: str | os.PathLike[str] | None = None,
+        connect: Endpoints = None,
+        listen: Endpoints = None,
+        session: zenoh.Session | None = None,
+        rx_queue_size: int = 65536,
+        **kwargs: Any,  # python-can passes generic options (bitrate, single_handle, ...)
+    ) -> None:
+        self.channel = _robot_id(channel)
+        self.receive_own_messages = receive_own_messages
+        self.rejected = 0
+        self.lost = 0
+        self.reordered = 0
+        self.overflow = 0
+        self._sender = random.getrandbits(63)
+        self._seq = itertools.count()
+        self._last_seq: dict[int, int] = {}
+        self._rx: deque[can.Message] = deque(maxlen=rx_queue_size)
+        self._cond = threading.Condition()
+        self._tx_lock = threading.Lock()
+        self._closed = False
+        key = CAN.key(self.channel)
+        self._owns_session = session is None
+        if session is None:
+            cfg = make_config(zenoh_config, connect=_endpoints(connect), listen=_endpoints(listen))
+            try:
+                session = zenoh.open(cfg)
+            except Exception as exc:  # zenoh's own error type, e.g. the endpoint is taken
+                raise can.CanInitializationError(f"asr_zenoh: cannot open Zenoh: {exc}") from exc
+            where = ", ".join(
+                f"{k} {cfg.get_json(f'{k}/endpoints')}" for k in ("connect", "listen")
+            )
+        else:
+            where = "shared session"
+        self.session: zenoh.Session = session
+        self.channel_info = f"asr_zenoh channel {self.channel} on {key} ({where})"
+        try:
+            self._pub = session.declare_publisher(
+                key,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE,
+                priority=zenoh.Priority.INTERACTIVE_HIGH,  # control traffic before bulk data
+            )
+            self._sub = session.declare_subscriber(key, self._on_sample)
+        except Exception:
+            if self._owns_session:
+                session.close()
+            raise
+        super().__init__(channel=self.channel, can_filters=can_filters, **kwargs)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Publish one frame; blocks while Zenoh's queue is full (``timeout`` is not used)."""
+        if self._closed:
+            raise can.CanOperationError("asr_zenoh: bus is shut down")
+        with self._tx_lock:  # seq order is publish order
+            frame = CanFrame(
+                sender=self._sender,
+                seq=next(self._seq),
+                timestamp=time.time(),
+                arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id,
+                is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame,
+                is_fd=msg.is_fd,
+                dlc=msg.dlc,
+                data=bytes(msg.data),
+            )
+            self._pub.put(CAN.encode(frame))
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        # Runs on a Zenoh thread: a bad payload is counted and dropped, never raised.
+        try:
+            f = CAN.decode(sample.payload.to_bytes())
+            own = f.sender == self._sender
+            if own and not self.receive_own_messages:
+                return
+            msg = can.Message(
+                timestamp=f.timestamp,
+                arbitration_id=f.arbitration_id,
+                is_extended_id=f.is_extended_id,
+                is_remote_frame=f.is_remote_frame,
+                is_error_frame=f.is_error_frame,
+                is_fd=f.is_fd,
+                dlc=f.dlc,
+                data=f.data,
+                channel=self.channel,
+                is_rx=not own,
+                check=True,
+            )
+        except ValueError:  # MessageError, or can.Message's own checks
+            with self._cond:
+                self.rejected += 1
+            return
+        with self._cond:
+            last = self._last_seq.get(f.sender)
+            if last is None or f.seq > last:
+                if last is not None:
+                    self.lost += f.seq - last - 1
+                self._last_seq[f.sender] = f.seq
+            else:
+                self.reordered += 1
+            if len(self._rx) == self._rx.maxlen:
+                self.overflow += 1
+            self._rx.append(msg)
+            self._cond.notify()
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        with self._cond:
+            if not self._cond.wait_for(lambda: self._rx or self._closed, timeout):
+                return None, False
+            if self._closed:
+                raise can.CanOperationError("asr_zenoh: bus is shut down")
+            return self._rx.popleft(), False
+
+    def shutdown(self) -> None:
+        """Undeclare this Bus's publisher and subscriber; close the session if it opened it."""
+        if self._is_shutdown:
+            return
+        super().shutdown()
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+        self._sub.undeclare()
+        self._pub.undeclare()
+        if self._owns_session:
+            self.session.close()

@@ -1,0 +1,216 @@
+"""``report.json`` and ``trace.json`` of a mission, from what the launcher saw (a ``Watch``)
+and what it did (``RunFacts``). Pure: plain dicts out, the launcher writes them.
+
+Counters come from three sides of each link and are reported with their cause:
+- acoustic: the emulator's outcome per (src, dst) frame (delivered, lost_per, collision, ...);
+- CAN: frames the agent sent, frames the sim's ESC took, frames a fault dropped, frames
+  either end refused as bad (by reason), and the ESC's set-point timeouts;
+- MAVLink: frames the ground station received and the sequence gaps it counted, and what
+  the agent received by signature (signed, unsigned, bad) and did with commands;
+- the mesh: messages that did not decode, per topic, and modem frames refused, per reason.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from protocol import messages as m
+from protocol.acoustic import Stage
+from sim_bridge.mission.watch import Watch
+
+
+@dataclass
+class RobotFacts:
+    """One robot's agent processes: each start's exit code and when it was down."""
+
+    exit_codes: list[int | None] = field(default_factory=list)
+    down: list[list[float | None]] = field(default_factory=list)  # [[killed at, back at], ...]
+    # what the earlier processes counted, each to its last status: a new one counts from 0
+    earlier: Counter[str] = field(default_factory=Counter)
+
+
+@dataclass
+class RunFacts:
+    wall_s: float
+    mode: str
+    processes: dict[str, int | None]  # the last process of each name -> exit code
+    robots: dict[int, RobotFacts]
+    faults: list[dict[str, Any]]  # each launcher or scenario fault and what it did
+    gcs: Mapping[str, Any] | None  # the ground station's own report.json, if it wrote one
+
+
+def _prefixed(counters: Mapping[str, int], prefix: str) -> dict[str, int]:
+    return {k[len(prefix) :]: n for k, n in sorted(counters.items()) if k.startswith(prefix)}
+
+
+def _can(agent: Mapping[str, int], sim: Mapping[str, int]) -> dict[str, Any]:
+    esc_bad = _prefixed(sim, "esc_bad_")
+    agent_bad = _prefixed(agent, "can_bad_")
+    return {
+        "sent_by_agent": agent.get("can_frames_sent", 0),
+        "taken_by_esc": sim.get("can_received", 0),
+        "esc_timeouts": sim.get("esc_timeouts", 0),
+        "esc_fault_reports": agent.get("esc_fault_reports", 0),
+        "send_errors": agent.get("can_send_errors", 0),
+        "drops": {
+            "fault": sim.get("can_dropped_fault", 0),
+            **{f"esc_bad_{k}": n for k, n in esc_bad.items()},
+            **{f"agent_bad_{k}": n for k, n in agent_bad.items()},
+        },
+    }
+
+
+def _mavlink(agent: Mapping[str, int], gcs_robot: Mapping[str, Any] | None) -> dict[str, Any]:
+    gcs_robot = gcs_robot or {}
+    return {
+        "sent_by_agent": agent.get("mavlink_sent", 0),
+        "received_by_gcs": gcs_robot.get("received", 0),
+        "agent_received": _prefixed(agent, "mavlink_rx_"),
+        "commands": _prefixed(agent, "mavlink_command_"),
+        "drops": {"sequence_gap": gcs_robot.get("missed", 0)},
+        "gcs_final_link": gcs_robot.get("final_link"),
+    }
+
+
+def _robot(w: Watch, rid: int, facts: RobotFacts, gcs: Mapping[str, Any] | None) -> dict:
+    st = w.status.get(rid)
+    agent = Counter(facts.earlier)
+    agent.update(st.counters if st else {})  # update, not +: it keeps the zero counts
+    agent = dict(sorted(agent.items()))
+    sim = w.sim.robots.get(str(rid), {}) if w.sim else {}
+    sq = w.ekf_sq.get(rid, [])
+    gcs_robot = (gcs or {}).get("robots", {}).get(str(rid))
+    return {
+        "loops": {
+            name: {
+                "rate_hz": f.rate_hz,
+                "runs": f.runs,
+                "lateness_p99_ms": round(f.lateness_p99_ms, 3),
+                "overruns": f.overruns,
+                "slips": f.slips,
+                "run_mean_ms": round(f.run_mean_ms, 3),
+            }
+            for name, f in (st.loops.items() if st else ())
+        },
+        "final_stage": Stage(st.stage).name if st else None,
+        "last_status_s": st.t if st else None,
+        "ekf_error_rms_m": round(float(np.sqrt(np.mean(sq))), 3) if sq else None,
+        "path_length_m": round(w.path_m[rid], 1),
+        "collisions": sim.get("collisions", 0),
+        "can": _can(agent, sim),
+        "mavlink": _mavlink(agent, gcs_robot),
+        "mesh": {
+            "rejected": _prefixed(agent, "mesh_rejected_"),
+            "modem_rejected": _prefixed(agent, "modem_rejected_"),
+        },
+        "failsafes": {name: agent.get(f"failsafe_{name}_tripped", 0) for name in m.FAILSAFE_RULES},
+        "process": {
+            "starts": len(facts.exit_codes),
+            "exit_codes": facts.exit_codes,
+            "down": facts.down,
+        },
+        "exit_code": facts.exit_codes[-1] if facts.exit_codes else None,
+        "counters": agent,
+    }
+
+
+def _totals(robots: Mapping[str, Mapping[str, Any]], link: str) -> dict[str, int]:
+    out: Counter[str] = Counter()
+    for r in robots.values():
+        out.update(r[link]["drops"])
+    return dict(sorted(out.items()))
+
+
+def report(w: Watch, facts: RunFacts) -> dict[str, Any]:
+    """The mission's report.json (DESIGN.md §7)."""
+    targets = []
+    for k, tg in enumerate(w.sc.targets):
+        at = w.locked_at.get(k)
+        targets.append(
+            {
+                "position_m": list(tg.position_m),
+                "locked": at is not None,
+                "locked_at_s": None if at is None else round(at[0], 3),
+                "locked_by": None if at is None else at[1],
+            }
+        )
+    robots = {str(r.id): _robot(w, r.id, facts.robots[r.id], facts.gcs) for r in w.sc.robots}
+    outcomes: Counter[str] = Counter()
+    links = []
+    for link in w.acoustic.links if w.acoustic else ():
+        outcomes.update(link.outcomes)
+        links.append({"src": link.src, "dst": link.dst, "outcomes": dict(link.outcomes)})
+    return {
+        "scenario": w.sc.name,
+        "all_locked": w.all_locked,
+        "targets": targets,
+        "sim_time_s": round(w.t, 3),
+        "wall_time_s": round(facts.wall_s, 3),
+        "real_time_factor": round(w.t / facts.wall_s, 3) if facts.wall_s > 0 else None,
+        "mode": facts.mode,
+        "robots": robots,
+        "acoustic": {
+            "outcomes": dict(sorted(outcomes.items())),
+            "drops": {k: n for k, n in sorted(outcomes.items()) if k != "delivered"},
+            "links": links,
+        },
+        "can": {"drops": _totals(robots, "can")},
+        "mavlink": {"drops": _totals(robots, "mavlink")},
+        "mesh": {"rejected_by_sim": w.sim.mesh_rejected if w.sim else 0},
+        "lockstep_dropped": list(w.sim.lockstep_dropped) if w.sim else [],
+        "faults": facts.faults,
+        "processes": facts.processes,
+    }
+
+
+def _can_trace(can: Mapping[str, Any]) -> dict[str, int]:
+    drops = can["drops"]
+    return {
+        "sent": can["sent_by_agent"],
+        "dropped": drops["fault"],
+        "esc_timeouts": can["esc_timeouts"],
+        "bad": sum(n for k, n in drops.items() if k != "fault"),
+    }
+
+
+def _mavlink_trace(mav: Mapping[str, Any]) -> dict[str, int]:
+    return {
+        "received": mav["received_by_gcs"],
+        "lost": mav["drops"]["sequence_gap"],
+        "rejected": sum(n for k, n in mav["agent_received"].items() if k != "signed"),
+    }
+
+
+def trace(w: Watch, facts: RunFacts, rep: Mapping[str, Any]) -> dict[str, Any]:
+    """The tracks and timelines the plots draw (``mission_plots.plot_mission``)."""
+    robots = {}
+    for r in w.sc.robots:
+        truth, ekf, stages = w.truth_track[r.id], w.ekf_track[r.id], w.stages[r.id]
+        robots[str(r.id)] = {
+            "truth": {"t": truth.t, "xyz": [list(p) for p in truth.xyz]},
+            "ekf": {"t": ekf.t, "xyz": [list(p) for p in ekf.xyz]},
+            "stage": {"t": [t for t, _ in stages], "stage": [s for _, s in stages]},
+            "lost": facts.robots[r.id].down,
+        }
+    return {
+        "scenario": w.sc.name,
+        "world_size_m": list(w.sc.world.size_m),
+        "targets": [
+            {k: t[k] for k in ("position_m", "locked_at_s", "locked_by")} for t in rep["targets"]
+        ],
+        "obstacles": [
+            {"center_m": list(o.center_m), "radius_m": o.radius_m} for o in w.sc.obstacles
+        ],
+        "robots": robots,
+        "links": rep["acoustic"]["links"],
+        "can": {rid: _can_trace(r["can"]) for rid, r in rep["robots"].items()},
+        "mavlink": {rid: _mavlink_trace(r["mavlink"]) for rid, r in rep["robots"].items()},
+        "faults": [
+            {k: f.get(k) for k in ("at_s", "kind", "until_s", "robot")} for f in facts.faults
+        ],
+    }

@@ -1,0 +1,260 @@
+"""The sim bridge process: the robots and the water on the mesh.
+
+Each clock tick (50 Hz by default) it takes the CAN frames the agents sent, runs every
+robot's ESC emulator, steps the physics at its own rate, publishes the sensor readings
+that are due and the truth, puts the ESCs' frames on the buses, and announces the tick.
+In lockstep it then waits, on the barrier of ``clock.py``, for every agent to finish the
+tick before stepping on. The pure parts (physics, sensors, ESC, clock) live in their own
+modules; this is the shell that wires them to Zenoh and CAN.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import can
+import numpy as np
+
+from protocol import messages as m
+from protocol import topics as T
+from protocol.scenario import CanLoss, Scenario, SensorDropout
+from sim_bridge.world.clock import Barrier, Pacer
+from sim_bridge.world.esc import EscEmulator
+from sim_bridge.world.physics import Physics
+from sim_bridge.world.sensors import SensorSuite
+
+log = logging.getLogger("asr.sim")
+
+REANNOUNCE_S = 0.2  # lockstep: repeat a tick's announcement this often while waiting
+_TOPIC_OF = {
+    m.Imu: T.IMU,
+    m.Depth: T.DEPTH,
+    m.Intensity: T.INTENSITY,
+    m.Sonar: T.SONAR,
+    m.Fix: T.FIX,
+}
+
+
+@dataclass(frozen=True)
+class BridgeOptions:
+    speedup: float = 1.0  # math.inf: as fast as the work (and, in lockstep, the agents) allow
+    lockstep: bool = False
+    tick_hz: float = 50.0
+    physics_hz: float = 400.0
+    truth_hz: float = 10.0
+    ack_timeout_s: float = 5.0  # wall seconds an agent may hold up one tick
+    expect_agents: bool = True  # lockstep: wait at the start for every scenario robot
+
+
+class SimBridge:
+    def __init__(
+        self, sc: Scenario, session: Any, buses: dict[int, can.BusABC], opts: BridgeOptions
+    ) -> None:
+        self.sc, self.session, self.buses, self.opts = sc, session, buses, opts
+        self.physics = Physics(sc, opts.physics_hz)
+        self.sensors = SensorSuite(sc, seed=sc.seed)
+        self.escs = {r.id: EscEmulator(sc.robot_model, now=0.0) for r in sc.robots}
+        self.ids = [r.id for r in sc.robots]
+        self.dt = 1.0 / opts.tick_hz
+        self.tick = 0
+        self.t = 0.0
+        self.rng = np.random.default_rng([sc.seed, 4242])
+        self.pacer = Pacer(opts.speedup)
+        expected = set(self.ids) if opts.lockstep and opts.expect_agents else set()
+        self.barrier = Barrier(opts.ack_timeout_s, expected=expected)
+        self.can_received = dict.fromkeys(self.ids, 0)
+        self.can_dropped = dict.fromkeys(self.ids, 0)
+        self.rejected = 0
+        self._acks: deque[m.ClockAck] = deque()
+        self._faults: deque[m.FaultCommand] = deque()
+        self._can_loss: dict[int, tuple[float, float]] = {}  # robot -> (rate, until)
+        self._timed = sorted(
+            (f for f in sc.faults if isinstance(f, SensorDropout | CanLoss)), key=lambda f: f.at_s
+        )
+        self._next_truth = 0.0
+        pub = session.declare_publisher
+        self._pubs = {
+            (t.name, i): pub(t.key(i)) for t in (*_TOPIC_OF.values(), T.TRUTH) for i in self.ids
+        }
+        self._clock_pub = pub(T.CLOCK.key())
+        self._stats_pub = pub(T.SIM_STATS.key())
+        sub = session.declare_subscriber
+        self._subs = [
+            sub(T.CLOCK_ACK.wildcard(), lambda s: self._take(T.CLOCK_ACK, s, self._acks)),
+            sub(T.FAULTS.key(), lambda s: self._take(T.FAULTS, s, self._faults)),
+        ]
+
+    # ----------------------------------------------------------------- mesh input
+    def _take(self, topic: T.Topic, sample: Any, into: deque) -> None:
+        try:
+            into.append(topic.decode(sample.payload.to_bytes()))
+        except T.MessageError:
+            self.rejected += 1  # a bad frame off the mesh is counted, never raised
+
+    def _drain_acks(self) -> None:
+        while self._acks:
+            a = self._acks.popleft()
+            if a.id in self.escs:
+                self.barrier.ack(a.id, a.tick, a.can_frames)
+
+    # ----------------------------------------------------------------- faults
+    def _apply_fault(self, f: object) -> None:
+        if isinstance(f, SensorDropout) and f.robot in self.escs:
+            self.sensors.dropout(self.ids.index(f.robot), f.sensor, self.t + f.duration_s)
+            log.warning("fault: %s dropout on robot %d for %g s", f.sensor, f.robot, f.duration_s)
+        elif isinstance(f, CanLoss) and f.robot in self.escs:
+            self._can_loss[f.robot] = (f.rate, self.t + f.duration_s)
+            log.warning(
+                "fault: CAN loss %.0f%% on robot %d for %g s", 100 * f.rate, f.robot, f.duration_s
+            )
+
+    def _faults_due(self) -> None:
+        while self._timed and self._timed[0].at_s <= self.t:
+            self._apply_fault(self._timed.pop(0))
+        while self._faults:
+            self._apply_fault(self._faults.popleft().fault)
+
+    # ----------------------------------------------------------------- one tick
+    def _can_in(self, rid: int, bus: can.BusABC) -> None:
+        esc = self.escs[rid]
+        rate, until = self._can_loss.get(rid, (0.0, -1.0))
+        while (msg := bus.recv(timeout=0.0)) is not None:
+            self.can_received[rid] += 1
+            if self.t < until and self.rng.random() < rate:
+                self.can_dropped[rid] += 1
+                continue
+            esc.receive(self.t, msg)
+
+    def step(self) -> None:
+        """Advance the world by one tick and publish what is due at its end."""
+        self._faults_due()
+        for i, rid in enumerate(self.ids):
+            self._can_in(rid, self.buses[rid])
+            esc = self.escs[rid]
+            esc.step(self.t, self.dt)
+            self.physics.command(i, esc.thrust_n, esc.yaw_rad, esc.pitch_rad)
+        self.physics.advance(self.dt)
+        self.tick += 1
+        self.t = self.tick * self.dt
+        ph = self.physics
+        for i, msg in self.sensors.due(
+            self.t, ph.position, ph.velocity, ph.attitude, ph.rates, ph.accel
+        ):
+            topic = _TOPIC_OF[type(msg)]
+            self._pubs[topic.name, self.ids[i]].put(topic.encode(msg))
+        if self.t + 1e-9 >= self._next_truth:
+            self._next_truth += 1.0 / self.opts.truth_hz
+            self.publish_truth()
+        for rid in self.ids:
+            for frame in self.escs[rid].due(self.t):
+                self.buses[rid].send(frame)
+        self.announce()
+
+    def publish_truth(self) -> None:
+        ph = self.physics
+        for i, rid in enumerate(self.ids):
+            msg = m.Truth(
+                self.t,
+                rid,
+                tuple(ph.position[i].tolist()),
+                tuple(ph.velocity[i].tolist()),
+                tuple(ph.attitude[i].tolist()),
+                int(ph.collision_count[i]),
+            )
+            self._pubs[T.TRUTH.name, rid].put(T.TRUTH.encode(msg))
+
+    def announce(self) -> None:
+        mode = (
+            "lockstep"
+            if self.opts.lockstep
+            else "realtime"
+            if self.opts.speedup == 1
+            else "speedup"
+        )
+        clock = m.Clock(self.tick, self.t, self.dt, mode, self.opts.speedup)
+        self._clock_pub.put(T.CLOCK.encode(clock))
+
+    # ----------------------------------------------------------------- the loop
+    def run(self, duration_s: float, stop: threading.Event) -> None:
+        """Run until ``duration_s`` of sim time has passed or ``stop`` is set."""
+        self.publish_truth()
+        self.announce()
+        if self.opts.lockstep and not self._wait_barrier(stop):
+            return  # stopped while waiting for the agents to join
+        self.pacer.start(time.monotonic(), self.t)
+        next_status = 1.0
+        while self.t < duration_s - 1e-9 and not stop.is_set():
+            self.step()
+            if self.t + 1e-9 >= next_status:
+                next_status += 1.0
+                self._status()
+            delay = self.pacer.wall_deadline(self.t) - time.monotonic()
+            if delay > 0:
+                stop.wait(delay)
+            if self.opts.lockstep and not self._wait_barrier(stop):
+                break
+        for rid, bus in self.buses.items():  # the frames sent as the agents stopped
+            self._can_in(rid, bus)
+        self._publish_stats()  # the final counters, for the report (the log has its line)
+
+    def _wait_barrier(self, stop: threading.Event) -> bool:
+        n_dropped = len(self.barrier.dropped)
+        repeat_at = time.monotonic() + REANNOUNCE_S
+        while not stop.is_set():
+            self._drain_acks()
+            now = time.monotonic()
+            if self.barrier.ready(self.tick, now, self.can_received):
+                for rid, tick in self.barrier.dropped[n_dropped:]:
+                    log.warning("agent %d silent at tick %d: dropped from the lockstep", rid, tick)
+                return True
+            if now >= repeat_at:  # an agent that joined late missed the announcement
+                repeat_at = now + REANNOUNCE_S
+                self.announce()
+            stop.wait(0.0005)
+            for rid, bus in self.buses.items():  # frames may be what we wait for
+                self._can_in(rid, bus)
+        return False
+
+    def _status(self) -> None:
+        wall_rtf = self.pacer.real_time_factor(time.monotonic(), self.t)
+        ph = self.physics
+        log.info(
+            "t=%.1f s tick=%d rtf=%.2f agents=%d collisions=%d can_rx=%d can_bad=%d "
+            "mesh_rejects=%d",
+            self.t,
+            self.tick,
+            wall_rtf,
+            len(self.barrier.members),
+            int(ph.collision_count.sum()),
+            sum(self.can_received.values()),
+            sum(sum(e.bad.values()) for e in self.escs.values()),
+            self.rejected,
+        )
+        self._publish_stats()
+
+    def _publish_stats(self) -> None:
+        rtf = self.pacer.real_time_factor(time.monotonic(), self.t)
+        self._stats_pub.put(T.SIM_STATS.encode(self.stats(rtf)))
+
+    def stats(self, real_time_factor: float) -> m.SimStats:
+        """Counters per robot: CAN frames taken and dropped by a fault, the ESC's own."""
+        robots = {}
+        for i, rid in enumerate(self.ids):
+            counters = {f"esc_{k}": n for k, n in self.escs[rid].counters().items()}
+            counters["can_received"] = self.can_received[rid]
+            counters["can_dropped_fault"] = self.can_dropped[rid]
+            counters["collisions"] = int(self.physics.collision_count[i])
+            robots[str(rid)] = counters
+        dropped = [rid for rid, _ in self.barrier.dropped]
+        return m.SimStats(self.t, self.tick, real_time_factor, robots, self.rejected, dropped)
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+        for p in [*self._pubs.values(), self._clock_pub, self._stats_pub]:
+            p.undeclare()

@@ -1,0 +1,131 @@
+"""The Zenoh key space and its typed messages."""
+
+from __future__ import annotations
+
+import random
+import time
+
+import msgspec
+import pytest
+from helpers import free_port
+
+from protocol import messages as m
+from protocol import topics as T
+from protocol.scenario import KillAgent
+from protocol.transport.zenoh_config import ZenohConfigError, config_dict, make_config
+
+SAMPLES: dict[type, msgspec.Struct] = {
+    m.Imu: m.Imu(1.0, (0.1, 0.2, 9.8), (0.0, 0.01, 0.02), (0.0, 0.0, 1.5)),
+    m.Depth: m.Depth(1.0, 10.5),
+    m.Intensity: m.Intensity(1.0, 3.5),
+    m.Sonar: m.Sonar(1.0, (10.0, 3.0, 10.0, 10.0, 2.5, 10.0), 10.0),
+    m.Fix: m.Fix(5.0, 4.97, (10.0, 20.0, 30.0), 0.5),
+    m.Truth: m.Truth(1.0, 3, (1.0, 2.0, 3.0), (0.1, 0.0, 0.0), (0.0, 0.0, 0.3), 0),
+    m.Clock: m.Clock(7, 0.14, 0.02, "lockstep", 1.0),
+    m.ClockAck: m.ClockAck(3, 7),
+    m.AcousticTx: m.AcousticTx(1.0, 3, b"\x01\x02", 2, 30.0),
+    m.AcousticRx: m.AcousticRx(1.2, 4, b"\x01\x02", 12.5),
+    m.AcousticStats: m.AcousticStats(9.0, [m.LinkCounts(1, 2, {"delivered": 3, "collision": 1})]),
+    m.CanFrame: m.CanFrame(99, 1, 0.5, 0x110, False, False, False, False, 8, bytes(8)),
+    m.AgentStatus: m.AgentStatus(
+        2.0, 1, 1, {"fast": m.LoopFigures(50.0, 100, 0.1, 0.9, 1.2, 0, 0)}, {"rx": 3}
+    ),
+    m.SimStats: m.SimStats(3.0, 150, 2.5, {"1": {"can_received": 10}}, 0, [2]),
+    m.FaultCommand: m.FaultCommand(KillAgent(at_s=3.0, robot=2)),
+}
+
+
+def test_every_message_type_has_a_topic_and_a_sample():
+    assert {t.type for t in T.TOPICS} == set(m.MESSAGE_TYPES) == set(SAMPLES)
+
+
+@pytest.mark.parametrize("topic", T.TOPICS, ids=lambda t: t.name)
+def test_round_trip(topic):
+    msg = SAMPLES[topic.type]
+    assert topic.decode(topic.encode(msg)) == msg
+
+
+def test_keys_are_unique_and_under_the_prefix():
+    keys = [t.key(1) for t in T.TOPICS]
+    assert len(set(keys)) == len(keys)
+    assert all(k.startswith(f"{T.PREFIX}/") for k in keys)
+    assert T.TRUTH.key(3) == "asr/sim/3/truth"
+    assert T.ACOUSTIC_TX.key(3) == "asr/acoustic/tx/3"
+    assert T.ACOUSTIC_RX.wildcard() == "asr/acoustic/rx/*"
+    assert T.CLOCK.key() == "asr/clock"
+    assert T.robot_id_from_key("asr/sim/12/sensors/imu") == 12
+
+
+def test_per_robot_key_needs_an_id():
+    with pytest.raises(ValueError, match="needs a robot id"):
+        T.IMU.key()
+
+
+def test_agents_may_not_read_truth():
+    assert T.TRUTH not in T.AGENT_READABLE
+    assert T.AGENT_STATUS not in T.AGENT_READABLE
+
+
+def test_wrong_type_refused_on_encode():
+    with pytest.raises(TypeError):
+        T.IMU.encode(SAMPLES[m.Depth])
+
+
+@pytest.mark.parametrize("topic", T.TOPICS, ids=lambda t: t.name)
+def test_garbage_raises_only_message_error(topic):
+    rng = random.Random(topic.name)
+    good = topic.encode(SAMPLES[topic.type])
+    for _ in range(2000):
+        if rng.random() < 0.5:
+            data = rng.randbytes(rng.randrange(0, 40))
+        else:
+            b = bytearray(good)
+            for _ in range(rng.randrange(1, 4)):
+                b[rng.randrange(len(b))] = rng.randrange(256)
+            data = bytes(b[: rng.randrange(len(b) + 1)])
+        try:
+            topic.decode(data)
+        except T.MessageError as exc:
+            assert exc.topic == topic.name
+
+
+def test_config_has_multicast_scouting_off():
+    d = config_dict()
+    assert d["scouting"]["multicast"]["enabled"] is False
+    assert d["connect"]["endpoints"] == ["tcp/127.0.0.1:7447"]
+    with pytest.raises(ZenohConfigError, match="proto/address"):
+        config_dict(connect=["127.0.0.1:7447"])
+
+
+def test_config_file_keeps_multicast_off(tmp_path):
+    f = tmp_path / "z.json5"
+    f.write_text('{ mode: "peer", scouting: { multicast: { enabled: true } } }')
+    cfg = make_config(f, connect=["tcp/127.0.0.1:7000"])
+    assert cfg.get_json("scouting/multicast/enabled") == "false"
+    assert "tcp/127.0.0.1:7000" in cfg.get_json("connect/endpoints")
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ mode: ")
+    with pytest.raises(ZenohConfigError, match=r"bad\.json5"):
+        make_config(bad)
+
+
+def test_two_sessions_exchange_a_typed_message_on_loopback():
+    import zenoh
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    hub = zenoh.open(make_config(connect=[], listen=[ep]))
+    peer = zenoh.open(make_config(connect=[ep]))
+    try:
+        got: list[m.Intensity] = []
+        peer.declare_subscriber(
+            T.INTENSITY.wildcard(), lambda s: got.append(T.INTENSITY.decode(s.payload.to_bytes()))
+        )
+        pub = hub.declare_publisher(T.INTENSITY.key(2))
+        deadline = time.monotonic() + 10
+        while not got and time.monotonic() < deadline:
+            pub.put(T.INTENSITY.encode(m.Intensity(1.0, 4.2)))
+            time.sleep(0.05)
+        assert got and got[0] == m.Intensity(1.0, 4.2)
+    finally:
+        peer.close()
+        hub.close()

@@ -1,0 +1,178 @@
+"""``asr-swarm agent`` against the real sim bridge, over Zenoh and the asr_zenoh CAN bus;
+MAVLink commands, signing and the ground-station-loss failsafe."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import zenoh
+from helpers import ONE_ROBOT, free_port
+
+from protocol import mavlink as mp
+from protocol import topics as T
+from protocol.mission_key import write_key
+from protocol.transport.mavlink_link import open_link, send_command
+from protocol.transport.zenoh_config import make_config
+
+
+class Procs:
+    def __init__(self):
+        self.procs: list[subprocess.Popen] = []
+
+    def start(self, *args: str) -> subprocess.Popen:
+        p = subprocess.Popen(
+            [sys.executable, "-m", "asr_swarm", *args],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        self.procs.append(p)
+        return p
+
+    def stop(self) -> list[str]:
+        errs = []
+        for p in self.procs:
+            if p.poll() is None:
+                p.terminate()
+            try:
+                errs.append(p.communicate(timeout=10)[1])
+            except subprocess.TimeoutExpired:
+                p.kill()
+                errs.append(p.communicate()[1])
+        return errs
+
+
+@pytest.fixture
+def procs():
+    ps = Procs()
+    yield ps
+    ps.stop()
+
+
+def truth_listener(endpoint):
+    session = zenoh.open(make_config(connect=[endpoint]))
+    seen: list = []
+    sub = session.declare_subscriber(
+        T.TRUTH.key(1), lambda s: seen.append(T.TRUTH.decode(s.payload.to_bytes()))
+    )
+    return session, sub, seen
+
+
+def test_agent_reaches_a_goal_in_lockstep(tmp_path, procs):
+    sc = tmp_path / "one.toml"
+    sc.write_text(ONE_ROBOT)
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    goal = np.array([62.0, 44.0, 26.0])  # 15.6 m away, deeper
+    procs.start("sim", "--scenario", str(sc), "--listen", ep, "--lockstep", "--speedup", "max",
+                "--duration", "120")  # fmt: skip
+    session, _, seen = truth_listener(ep)
+    procs.start("agent", "--scenario", str(sc), "--id", "1", "--connect", ep, "--gcs", "none",
+                "--goto", ",".join(map(str, goal)))  # fmt: skip
+    try:
+        deadline = time.monotonic() + 150
+        while (not seen or seen[-1].t < 119.0) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert seen and seen[-1].t >= 119.0, "the lockstep mission did not run to its end"
+        track = [(t.t, np.array(t.position_m)) for t in seen]
+        arrived = [t for t, p in track if np.linalg.norm(p - goal) < 1.0]
+        assert arrived, f"closest {min(np.linalg.norm(p - goal) for _, p in track):.2f} m"
+        assert arrived[0] < 90.0  # 15.6 m at 0.5 m/s is 31 s; allow for the start
+        final = track[-1][1]
+        assert np.linalg.norm(final - goal) < 1.0  # and it stays there
+        speeds = [np.linalg.norm(t.velocity_m_s) for t in seen]
+        assert max(speeds) < 0.5 * 1.25
+    finally:
+        session.close()
+    errs = procs.stop()
+    assert not any("Traceback" in e for e in errs), errs
+
+
+def gcs_link(port: int, key: bytes | None):
+    return open_link(f"udpin:127.0.0.1:{port}", mp.GCS_SYSID, mp.GCS_COMPID, key,
+                     sign_outgoing=key is not None, accept_unsigned=True)  # fmt: skip
+
+
+def wait_for(link, kind: str, timeout: float, pred=lambda m: True):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        f = link.recv(0.1)
+        if f is not None and f.msg.get_type() == kind and pred(f.msg):
+            return f
+    return None
+
+
+@pytest.fixture
+def robot_and_gcs(tmp_path, procs):
+    """Start the sim and robot 1's agent with a mission key; returns a function that
+    starts them (with extra agent flags) and gives the ground station's signed link."""
+    links = []
+
+    def start(*agent_flags: str):
+        sc = tmp_path / "one.toml"
+        sc.write_text(ONE_ROBOT)
+        keyfile = tmp_path / "mission.key"
+        key = write_key(keyfile)
+        ep = f"tcp/127.0.0.1:{free_port()}"
+        port = free_port(socket.SOCK_DGRAM)
+        procs.start("sim", "--scenario", str(sc), "--listen", ep, "--duration", "120")
+        link = gcs_link(port, key)
+        links.append(link)
+        procs.start("agent", "--scenario", str(sc), "--id", "1", "--connect", ep,
+                    "--gcs", f"udpout:127.0.0.1:{port}", "--key", str(keyfile),
+                    *agent_flags)  # fmt: skip
+        return link
+
+    yield start
+    for link in links:
+        link.close()
+
+
+def test_commands_signed_accepted_unsigned_refused(robot_and_gcs):
+    signed = robot_and_gcs()
+    hb = wait_for(signed, "HEARTBEAT", 30, lambda m: m.get_srcSystem() == 1)
+    assert hb is not None and hb.trusted
+    assert hb.msg.type == mp.MAV_TYPE
+    arm = mp.mav.MAV_CMD_COMPONENT_ARM_DISARM
+    # unsigned: sent through a keyless link on the same port
+    signed.conn.mav.signing.sign_outgoing = False
+    send_command(signed, 1, arm, 1.0)
+    ack = wait_for(signed, "COMMAND_ACK", 10, lambda m: m.command == arm)
+    assert ack is not None and ack.msg.result == mp.mav.MAV_RESULT_DENIED
+    hb = wait_for(signed, "HEARTBEAT", 5, lambda m: m.get_srcSystem() == 1)
+    assert not mp.is_armed(hb.msg)
+    signed.conn.mav.signing.sign_outgoing = True
+    send_command(signed, 1, arm, 1.0)
+    ack = wait_for(signed, "COMMAND_ACK", 10, lambda m: m.command == arm)
+    assert ack is not None and ack.msg.result == mp.mav.MAV_RESULT_ACCEPTED
+    hb = wait_for(signed, "HEARTBEAT", 5, lambda m: m.get_srcSystem() == 1 and mp.is_armed(m))
+    assert hb is not None
+    # signed with another key: refused too
+    signed.conn.mav.signing.secret_key = bytes(32)
+    send_command(signed, 1, arm, 0.0)
+    ack = wait_for(signed, "COMMAND_ACK", 10, lambda m: m.command == arm)
+    assert ack is not None and ack.msg.result == mp.mav.MAV_RESULT_DENIED
+    hb = wait_for(signed, "HEARTBEAT", 5, lambda m: m.get_srcSystem() == 1)
+    assert mp.is_armed(hb.msg)  # the disarm was not executed
+
+
+def test_ground_station_loss_failsafe_fires_at_five_seconds(robot_and_gcs):
+    gcs = robot_and_gcs("--autostart")
+    assert wait_for(gcs, "HEARTBEAT", 30, lambda m: m.get_srcSystem() == 1)
+    for i in range(4):  # the ground station is heard for a while
+        if i:
+            time.sleep(0.5)
+        gcs.mav.heartbeat_send(mp.mav.MAV_TYPE_GCS, mp.mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    last = time.monotonic()
+    text = wait_for(gcs, "STATUSTEXT", 15, lambda m: "gcs_lost" in m.text)
+    assert text is not None
+    took = time.monotonic() - last
+    # 5 s of silence on the wall clock, plus up to a 10 Hz task period each to hear the
+    # heartbeat, to judge the rule and to send the text, and whatever the loops run late
+    # on a loaded machine; never before the 5 s
+    assert 4.9 <= took <= 6.0, took
+    assert "failsafe" in text.msg.text

@@ -1,0 +1,120 @@
+"""``asr-swarm mission`` end to end: every process started, the lock seen, all stopped."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import can
+import pytest
+from helpers import SCENARIOS, robots_toml, run_mission, small_scenario
+
+from protocol.scenario import parse_scenario
+from sim_bridge.mission.launcher import Mission, MissionError
+
+# one robot 4 m from the target: it notices at once and locks alone
+NEAR = small_scenario(robots_toml((42.0, 53.0, 14.0)))
+
+
+def test_mission_runs_every_process_and_reports_the_lock(tmp_path):
+    sc = tmp_path / "near.toml"
+    sc.write_text(NEAR)
+    out = tmp_path / "mission"
+    r = run_mission(sc, out, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "locked at" in r.stdout
+    report = json.loads((out / "report.json").read_text())
+    assert report["all_locked"] and report["mode"] == "lockstep"
+    (target,) = report["targets"]
+    assert target["locked"] and target["locked_by"] == 1
+    assert 0 < target["locked_at_s"] <= report["sim_time_s"]
+    robot = report["robots"]["1"]
+    assert {"fast", "stage", "modem", "telemetry", "failsafe", "status"} <= set(robot["loops"])
+    assert robot["ekf_error_rms_m"] is not None and robot["ekf_error_rms_m"] < 2.0
+    assert robot["path_length_m"] > 0
+    assert all(code == 0 for code in report["processes"].values()), report["processes"]
+    assert (out / "mission.tlog").stat().st_size > 0
+    # the robot's CAN log reads back with python-can: set-points out, ESC status in
+    frames = list(can.LogReader(out / "can" / "robot1.log"))
+    sent = [f for f in frames if not f.is_rx]
+    # the report has the agent's final status: the log and it agree, the goodbye included
+    assert len(sent) == robot["can"]["sent_by_agent"]
+    assert any(f.is_rx for f in frames)
+    # none lost: the agents stop first, and the sim takes everything, their goodbye too
+    assert robot["can"]["sent_by_agent"] == robot["can"]["taken_by_esc"], robot["can"]
+    assert robot["mavlink"]["received_by_gcs"] > 0 and robot["mavlink"]["agent_received"]["signed"]
+    for name in ("tracks_3d", "top_view", "stage_timeline", "link_stats"):
+        assert (out / "plots" / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    trace = json.loads((out / "trace.json").read_text())
+    assert len(trace["robots"]["1"]["truth"]["t"]) > 10
+
+
+@pytest.mark.parametrize(
+    ("flags", "says"),
+    [
+        (["--scenario", "nope.toml", "--out", "{tmp}"], "nope.toml: cannot read scenario"),
+        (["--speedup", "-2", "--out", "{tmp}"], "--speedup must be a positive number"),
+        (["--speedup", "fast", "--out", "{tmp}"], "--speedup must be a positive number"),
+        (["--key", "{tmp}/no.key", "--out", "{tmp}"], "cannot read key file"),
+        (["--out", "/proc/no/such"], "--out /proc/no/such: cannot make the directory"),
+        (["--lockstep", "--speedup", "2", "--out", "{tmp}"], "not allowed with argument"),
+    ],
+)
+def test_bad_input_is_one_line_and_status_2(tmp_path, flags, says):
+    args = [a.replace("{tmp}", str(tmp_path)) for a in flags]
+    if "--scenario" not in args:
+        args += ["--scenario", str(SCENARIOS / "paper.toml")]
+    r = subprocess.run(
+        [sys.executable, "-m", "asr_swarm", "mission", *args], capture_output=True, text=True
+    )
+    assert r.returncode == 2
+    assert says in r.stderr and r.stderr.count("error:") == 1, r.stderr
+    assert not (tmp_path / "report.json").exists()
+
+
+def test_ctrl_c_stops_every_process_and_still_reports(tmp_path):
+    sc = tmp_path / "away.toml"
+    sc.write_text(small_scenario(robots_toml((90.0, 10.0, 80.0), (95.0, 15.0, 85.0))))
+    out = tmp_path / "mission"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "asr_swarm", "mission", "--scenario", str(sc), "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    # the sim's once-a-sim-second line says it is stepping with every agent
+    sim_log, deadline = out / "logs" / "sim.log", time.monotonic() + 60
+    while time.monotonic() < deadline and not (
+        sim_log.exists() and " t=1.0 s " in sim_log.read_text()
+    ):
+        time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    stdout, stderr = p.communicate(timeout=60)
+    assert p.returncode == 1, stdout + stderr  # stopped before any target was locked
+    assert "not locked" in stdout
+    report = json.loads((out / "report.json").read_text())
+    assert not report["all_locked"] and report["sim_time_s"] > 0
+    assert set(report["processes"].values()) == {0}, report["processes"]
+    left = subprocess.run(["pgrep", "-f", str(sc)], capture_output=True, text=True).stdout
+    assert not left.strip(), f"processes left behind: {left}"
+
+
+def test_a_sim_that_does_not_start_is_an_error_naming_its_log(tmp_path, monkeypatch):
+    path = tmp_path / "near.toml"
+    path.write_text(NEAR)
+    mission = Mission(path, parse_scenario(NEAR, str(path)), tmp_path / "mission")
+    start = mission._start
+
+    def broken_sim(name: str, *args: str) -> None:
+        # a sim that exits at once: `validate` of a file that is not there
+        start(name, *(("validate", str(tmp_path / "gone.toml")) if name == "sim" else args))
+
+    monkeypatch.setattr(mission, "_start", broken_sim)
+    with pytest.raises(MissionError, match=r"the sim did not start; see .*sim\.log"):
+        mission.run(threading.Event())
+    assert list(mission.procs) == ["sim"]  # nothing else was started for it
+    assert mission.procs["sim"].returncode == 2
