@@ -15,6 +15,8 @@ itself in roll and pitch.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -23,8 +25,14 @@ JET_AZIMUTH_RAD = np.radians([45.0, 135.0, 225.0, 315.0])
 JET_RADIUS_M = 0.09
 JET_BELOW_M = 0.03
 CG_BELOW_M = 0.02
+GRAVITY_M_S2 = 9.80665  # standard gravity, along +z (down)
 
 Arr = NDArray[np.float64]
+
+
+def wrap_angle(a: float) -> float:
+    """An angle brought into [-pi, pi]."""
+    return math.remainder(a, 2.0 * math.pi)
 
 
 def jet_positions() -> Arr:

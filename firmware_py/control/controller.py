@@ -47,7 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from protocol.scenario import ControlGains, RobotModel
-from protocol.vehicle import JET_RADIUS_M, N_JETS, rotation
+from protocol.vehicle import JET_RADIUS_M, N_JETS, rotation, wrap_angle
 
 Arr = NDArray[np.float64]
 Mode = Literal["track", "stop", "surface"]
@@ -59,10 +59,6 @@ def _sqrt_controller(error: float, kp: float, accel: float) -> float:
     if error <= linear:
         return kp * error
     return math.sqrt(2.0 * accel * (error - linear / 2.0))
-
-
-def _wrap(angle: float) -> float:
-    return math.remainder(angle, 2.0 * math.pi)
 
 
 class Controller:
@@ -210,7 +206,7 @@ class Controller:
         yaw_rate = (q * math.sin(roll) + r * math.cos(roll)) / max(math.cos(pitch), 1e-3)
         # Near 180 degrees off, keep turning the way it already was: either way is as short,
         # and letting noise pick flips the torque, and every nozzle, tick by tick.
-        err = _wrap(self._heading - yaw)
+        err = wrap_angle(self._heading - yaw)
         if abs(err) > math.pi - g.turn_hysteresis_rad and err * self._yaw_error < 0.0:
             err -= math.copysign(2.0 * math.pi, err)
         self._yaw_error = err

@@ -47,10 +47,10 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.special import chdtri
 
 from protocol.messages import Depth, Fix, Imu
+from protocol.vehicle import GRAVITY_M_S2, wrap_angle
 
 Arr = NDArray[np.float64]
 
-GRAVITY_M_S2 = 9.80665
 N_STATE = 11
 POS, VEL, YAW, ACC_BIAS, GYRO_BIAS = slice(0, 3), slice(3, 6), 6, slice(7, 10), 10
 SENSORS = ("yaw", "depth", "fix")
@@ -94,10 +94,6 @@ class _Entry:
     P: Arr
     step: _Step | None  # None: the first entry, nothing propagated into it
     updates: list[_Update] = field(default_factory=list)
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _residual(z: Arr, hx: Arr) -> Arr:
@@ -145,7 +141,7 @@ class _Strapdown(ExtendedKalmanFilter):
         new = x.copy()
         new[POS] += x[VEL] * dt + 0.5 * dt * dv
         new[VEL] += dv
-        new[YAW] = _wrap(x[YAW] + u.dyaw - u.dyaw_dbias * x[GYRO_BIAS])
+        new[YAW] = wrap_angle(x[YAW] + u.dyaw - u.dyaw_dbias * x[GYRO_BIAS])
         self.x = new
 
         dv_d = np.empty((3, 4))  # d(dv) / d(yaw, b_a)
@@ -216,7 +212,7 @@ class NavEkf:
         )
         x = np.zeros(N_STATE)
         x[POS] = np.asarray(initial_position, dtype=np.float64)
-        x[YAW] = _wrap(float(initial_yaw))
+        x[YAW] = wrap_angle(float(initial_yaw))
         self._kf.x = x
         self._kf.P = np.diag(
             [sigma_position_m**2] * 3
@@ -424,5 +420,5 @@ class NavEkf:
         residual = _yaw_residual if upd.sensor == "yaw" else _residual
         self._kf.update(upd.z, _jacobian, _hx, R=upd.R, args=(H,), hx_args=(H,), residual=residual)
         x = self._kf.x  # a new array: filterpy does not update in place
-        x[YAW] = _wrap(x[YAW])
+        x[YAW] = wrap_angle(x[YAW])
         self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)

@@ -58,11 +58,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from protocol.scenario import Scenario
-from protocol.vehicle import CG_BELOW_M, N_JETS, wrench
+from protocol.vehicle import CG_BELOW_M, GRAVITY_M_S2, N_JETS, wrench
 
 Arr = NDArray[np.float64]
 
-GRAVITY_M_S2 = 9.80665
 ROT_DAMPING_LINEAR = 0.1  # N m s / rad
 ROT_DAMPING_QUADRATIC = 0.05  # N m s^2 / rad^2
 RESTITUTION = 0.2

@@ -34,14 +34,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from protocol import messages as m
 from protocol.scenario import SENSOR_NAMES, Scenario, intensity
-from protocol.vehicle import rotation
+from protocol.vehicle import GRAVITY_M_S2, rotation
 from sim_bridge.world.raycast import ranges
 from sim_bridge.world.water import sound_speed_mackenzie
 
 Arr = NDArray[np.float64]
 Idx = NDArray[np.intp]
 
-GRAVITY_M_S2 = 9.80665
 _G_WORLD = np.array([0.0, 0.0, GRAVITY_M_S2])
 # Sonar beams in the body frame, in the order of Sonar.ranges_m: +x, -x, +y, -y, +z, -z.
 SONAR_AXES = np.array(

@@ -11,10 +11,10 @@ from protocol import messages as m
 from protocol import topics
 from protocol.scenario import Obstacle, Robot, load_scenario
 from protocol.scenario import intensity as eq1
-from protocol.vehicle import rotation
+from protocol.vehicle import GRAVITY_M_S2, rotation
 from sim_bridge.study.kinematics import BEAMS, KinematicSwarm
 from sim_bridge.world.raycast import ranges
-from sim_bridge.world.sensors import GRAVITY_M_S2, SensorSuite
+from sim_bridge.world.sensors import SensorSuite
 from sim_bridge.world.water import sound_speed_mackenzie
 
 PAPER = load_scenario(SCENARIOS / "paper.toml")
