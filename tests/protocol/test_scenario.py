@@ -10,11 +10,16 @@ import sys
 import pytest
 from helpers import SCENARIOS
 
+from firmware_py.config import from_scenario
+from firmware_py.failsafe import Failsafes
 from protocol.scenario import (
     FAULT_KINDS,
     AcousticPartition,
+    ControlGains,
+    FailsafeTimeouts,
     KillAgent,
     ScenarioError,
+    SearchParams,
     SensorDropout,
     load_scenario,
     parse_scenario,
@@ -302,6 +307,64 @@ BAD = [
         "faults[0].sensor",
         "intensity",
     ),
+    (
+        "search-unknown",
+        PAPER + "\n[search]\nalliance = 3\n",
+        "search.alliance",
+        "unknown key",
+    ),
+    (
+        "search-type",
+        PAPER + '\n[search]\nalliance_size = "three"\n',
+        "search.alliance_size",
+        "expected int",
+    ),
+    ("search-count", PAPER + "\n[search]\nalliance_size = 0\n", "search.alliance_size", "least 1"),
+    ("search-float-count", PAPER + "\n[search]\nlimit = 2.5\n", "search.limit", "expected int"),
+    ("search-negative", PAPER + "\n[search]\nbid_window_s = -1.0\n", "search.bid_window_s", "pos"),
+    ("search-fraction", PAPER + "\n[search]\nt_decay = 1.5\n", "search.t_decay", "between 0"),
+    (
+        "search-step-order",
+        PAPER + "\n[search]\nstep_min_m = 20.0\n",
+        "search.step_max_m",
+        "search.step_min_m",
+    ),
+    (
+        "control-unknown",
+        PAPER + "\n[control]\nkp = 1.0\n",
+        "control.kp",
+        "unknown key",
+    ),
+    (
+        "control-fraction",
+        PAPER + "\n[control]\nforce_fraction = 2.0\n",
+        "control.force_fraction",
+        "between 0 and 1",
+    ),
+    (
+        "control-negative",
+        PAPER + "\n[control]\nvelocity_bandwidth_rad_s = 0.0\n",
+        "control.velocity_bandwidth_rad_s",
+        "positive",
+    ),
+    (
+        "failsafe-unknown",
+        PAPER + "\n[failsafe]\ngcs_lost_s = 5.0\n",
+        "failsafe.gcs_lost_s",
+        "unknown key",
+    ),
+    (
+        "failsafe-zero",
+        PAPER + "\n[failsafe]\nekf_timeout_s = 0.0\n",
+        "failsafe.ekf_timeout_s",
+        "positive",
+    ),
+    (
+        "failsafe-inf",
+        PAPER + "\n[failsafe]\nstall_timeout_s = inf\n",
+        "failsafe.stall_timeout_s",
+        "finite",
+    ),
 ]
 
 
@@ -315,6 +378,28 @@ def test_rejections_name_the_key(text, key, words):
     assert "\n" not in line
     assert line.startswith(f"case.toml: {key}: "), line
     assert words in line, line
+
+
+def test_settings_tables_default_to_the_code_defaults_and_reach_their_users():
+    """[search], [control] and [failsafe] set what the brain, the controller and the
+    failsafes use; absent, they are the defaults the README's figures were made with."""
+    plain = parse_scenario(PAPER)
+    assert plain.search == SearchParams()
+    assert plain.control == ControlGains()
+    assert plain.failsafe == FailsafeTimeouts()
+    text = PAPER + (
+        "\n[search]\nalliance_size = 2\nbid_window_s = 5.0\n"
+        "\n[control]\nrise_speed_m_s = 0.1\n"
+        "\n[failsafe]\ngcs_lost_timeout_s = 8.0\n"
+    )
+    sc = parse_scenario(text)
+    assert (sc.search.alliance_size, sc.search.bid_window_s) == (2, 5.0)
+    assert sc.search.step_min_m == SearchParams().step_min_m
+    assert sc.control.rise_speed_m_s == 0.1
+    assert sc.failsafe.gcs_lost_timeout_s == 8.0
+    cfg = from_scenario(sc, 1, b"k" * 32)
+    assert cfg.params is sc.search and cfg.control is sc.control and cfg.failsafe is sc.failsafe
+    assert Failsafes.standard(timeouts=cfg.failsafe).rules["gcs_lost"].timeout_s == 8.0
 
 
 def test_toml_syntax_error_reports_its_line():
