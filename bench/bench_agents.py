@@ -40,7 +40,10 @@ def main(argv: list[str] | None = None) -> None:
     print("| task | rate (Hz) | lateness p99 (ms), worst robot | max (ms) | overruns | slips "
           "| CPU per run, mean (ms) | max (ms) |")  # fmt: skip
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
-    for task in ("fast", "stage", "modem", "telemetry", "failsafe", "status"):
+    for task in (
+        "fast", "modem_rx", "stage", "modem_tx", "heartbeat", "telemetry_pose", "telemetry",
+        "failsafe", "status",
+    ):  # fmt: skip
         f = [s.loops[task] for s in last.values() if task in s.loops]
         if not f:
             continue

@@ -52,7 +52,11 @@ SAMPLES: dict[type, object] = {
         3,
         2,
         {"fast": _LOOP, "stage": _LOOP, "telemetry": _LOOP},
-        {"acoustic_tx": 41, "acoustic_rx": 163, "can_tx": 2468, "can_rx": 1234, "mav_tx": 390},
+        m.AgentCounters(
+            can=m.CanCounts(2468, 0, 1234),
+            mavlink=m.MavlinkCounts(390),
+            modem=m.ModemCounts(41, 163),
+        ),
     ),
     m.FaultCommand: m.FaultCommand(AcousticLoss(at_s=300.0, duration_s=120.0, rate=0.3)),
 }

@@ -1,18 +1,36 @@
 """The onboard agent: one per robot, its loops in one scheduler table.
 
-| task      | rate   | budget | does                                                        |
-|-----------|--------|--------|-------------------------------------------------------------|
-| fast      | 50 Hz  | 5 ms   | sensors -> EKF -> controller -> allocation -> CAN; ESC status |
-| stage     | 5 Hz   | 20 ms  | the search brain (firmware_py.search), unchanged            |
-| modem     | 10 Hz  | 2 ms   | frames to and from the acoustic emulator, checked and counted |
-| telemetry | 10 Hz  | 5 ms   | MAVLink out, commands in                                    |
-| failsafe  | 10 Hz  | 2 ms   | the failsafe rules                                          |
-| status    | 1 Hz   | 5 ms   | loop figures and counters on the mesh                       |
+| task           | rate  | budget | does                                                          |
+|----------------|-------|--------|---------------------------------------------------------------|
+| fast           | 50 Hz | 5 ms   | sensors -> EKF -> controller -> allocation -> CAN; ESC status |
+| modem_rx       | 5 Hz  | 2 ms   | what the modem received, for the brain; lockstep: waits       |
+|                |       |        | for the acoustic emulator to deliver through this tick        |
+| stage          | 5 Hz  | 20 ms  | the search brain (firmware_py.search), unchanged              |
+| modem_tx       | 5 Hz  | 2 ms   | the brain's frames to the modem                               |
+| heartbeat      | 1 Hz  | 5 ms   | MAVLink HEARTBEAT, SYS_STATUS, NAMED_VALUE_FLOAT/INT          |
+| telemetry_pose | 5 Hz  | 2 ms   | MAVLink ATTITUDE, LOCAL_POSITION_NED                          |
+| telemetry      | 10 Hz | 5 ms   | MAVLink STATUSTEXT out, commands in                           |
+| failsafe       | 10 Hz | 2 ms   | the failsafe rules but ``stall`` (the watchdog's)             |
+| status         | 1 Hz  | 5 ms   | loop figures and counters on the mesh                         |
+
+The modem tasks run on the stage's grid, around it (as ArduSub's update_receive and
+update_send): a frame that arrived by a tick reaches the brain on that tick, and the
+brain's frames leave on it. The brain decodes each frame once and counts what it refuses.
+Frames that arrive while the brain is not running (disarmed, idle, returning, or --goto)
+are dropped and counted (``dropped_idle``): a stale bid or share would mislead it later.
 
 The agent starts disarmed with its thrusters disabled. It runs on the sim's clock ticks
 (``protocol.clock``); in lockstep it acknowledges each tick once its tasks are done,
-with the counts of CAN and modem frames it has sent. A watchdog thread disables the
-thrusters if the fast loop stops for 2 s.
+with the counts of CAN and modem frames it has sent.
+
+The ``stall`` failsafe is judged by a watchdog thread outside the loop it watches (as
+ArduPilot's scheduler watchdog): when the loop has taken no tick for
+``failsafe.stall_timeout_s`` wall seconds it trips the rule, and while it stays tripped it
+sends the ESCs disabled set-points itself, since the loop is blocked; its STATUSTEXT goes
+out with the others once the loop runs again, and the rule clears then. Wall time,
+because agent time stops when the loop stops. The loop and the watchdog share the CAN bus
+(``_can_lock``: a round of set-points, its rolling counter, the CAN log) and the failsafe
+table and its counts (``_fs_lock``); texts go through a deque.
 """
 
 from __future__ import annotations
@@ -22,7 +40,7 @@ import math
 import queue
 import threading
 import time
-from collections import Counter
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,13 +60,14 @@ from firmware_py.search import BrainConfig, BrainInput, EventKind, TargetFlag, m
 from protocol import mavlink as mp
 from protocol import messages as m
 from protocol import thrusters
-from protocol.acoustic import FrameError, Stage, StatusFlag, decode
+from protocol.acoustic import Stage, StatusFlag
 from protocol.clock import TickClock
 from protocol.thrusters import CanFrameError, EscFault, EscHeartbeat, EscStatus
 
 log = logging.getLogger("asr.agent")
 
-MODEM_WAIT_S = 1.0  # lockstep: how long the stage loop waits for the acoustic emulator
+MODEM_WAIT_S = 1.0  # lockstep: how long modem_rx waits for the acoustic emulator
+WATCHDOG_PERIOD_S = 0.1  # wall seconds between the stall watchdog's looks
 
 
 @dataclass
@@ -107,11 +126,15 @@ class Agent:
         )
         self.failsafes = Failsafes.standard(cfg.gcs_loss_action, cfg.failsafe)
         self.clock = TickClock()
+        self.fast_task = Task("fast", 50.0, 0.005, self._fast)
         self.scheduler = Scheduler(
             [
-                Task("fast", 50.0, 0.005, self._fast),
+                self.fast_task,
+                Task("modem_rx", 5.0, 0.002, self._modem_rx),
                 Task("stage", 5.0, 0.020, self._stage),
-                Task("modem", 10.0, 0.002, self._modem),
+                Task("modem_tx", 5.0, 0.002, self._modem_tx),
+                Task("heartbeat", 1.0, 0.005, self._heartbeat),
+                Task("telemetry_pose", 5.0, 0.002, self._telemetry_pose),
                 Task("telemetry", 10.0, 0.005, self._telemetry),
                 Task("failsafe", 10.0, 0.002, self._check_failsafes),
                 Task("status", 1.0, 0.005, self._publish_status),
@@ -129,20 +152,27 @@ class Agent:
         self.intensity: float | None = None
         self.sonar: m.Sonar | None = None
         self.jets: JetCommand | None = None
-        self.counter = 0
-        self.can_frames = 0
-        self.counters: Counter[str] = Counter()
-        self.modem_rejects: Counter[str] = Counter()
-        self.inbox: list[bytes] = []  # received frames that decode, for the next stage run
-        self.outbox: list[bytes] = []  # the brain's frames, for the next modem run
+        self.counter = 0  # the set-points' rolling counter
+        # what this process counted (the status also takes the EKF's, the mesh's, the
+        # brain's and the MAVLink link's own counts)
+        self.can = m.CanCounts()
+        self.tripped = m.FailsafeCounts()
+        self.cleared = m.FailsafeCounts()
+        self.control_invalid = 0
+        self.stall_watchdog = 0
+        self.modem_received = 0
+        self.modem_dropped_idle = 0
+        self.inbox: list[bytes] = []  # what modem_rx took, for this tick's stage run
+        self.outbox: list[bytes] = []  # the brain's frames, for this tick's modem_tx
         self.jet_faults = [EscFault(0)] * thrusters.NUM_THRUSTERS
-        self._texts: list[mp.StatusText] = []
+        self._texts: deque[mp.StatusText] = deque()  # both threads append, telemetry sends
         self._n_events = 0
-        self._telemetry_n = 0
-        # wall time the loop last took a tick, fresh or a lockstep repeat: a sim that waits
-        # for another agent repeats its tick every 0.2 s, so waiting is not stalling
-        self._loop_wall = time.monotonic()
-        self._last_fast_t: float | None = None
+        self._can_lock = threading.Lock()
+        self._fs_lock = threading.Lock()
+        # wall time the loop last took a tick, fresh or a lockstep repeat (a sim that waits
+        # for another agent repeats its tick every 0.2 s, so waiting is not stalling);
+        # None until the first: the stall rule does not apply before the loop has run
+        self._loop_wall: float | None = None
         self._stop = threading.Event()
         self._watchdog = threading.Thread(target=self._watch, name="stall-watchdog", daemon=True)
 
@@ -160,7 +190,7 @@ class Agent:
                 self._loop_wall = time.monotonic()
                 if not self.clock.on_tick(tick, arrived):
                     if self.clock.lockstep and tick.tick == self.clock.tick:
-                        self.mesh.ack(self.clock.tick, self.can_frames)  # a repeat: re-ack
+                        self.mesh.ack(self.clock.tick, self.can.sent)  # a repeat: re-ack
                     continue
                 now = self.clock.now(time.monotonic())
                 if not started:
@@ -168,11 +198,12 @@ class Agent:
                     started = True
                 self.scheduler.run_due(now)
                 if self.clock.lockstep:
-                    self.mesh.ack(self.clock.tick, self.can_frames)
+                    self.mesh.ack(self.clock.tick, self.can.sent)
                 if now >= duration_s:
                     break
         finally:
             self._stop.set()
+            self._watchdog.join()  # from here the loop's thread is the only one
             self._disable_thrusters()
             self._publish_status(self.clock.t)  # the final counters, for the report
 
@@ -182,7 +213,6 @@ class Agent:
 
     # ------------------------------------------------------------------ fast loop
     def _fast(self, t: float) -> None:
-        self._last_fast_t = t
         self._sensors_in()
         self._can_in(t)
         self.health.update(t, self.ekf)
@@ -194,10 +224,7 @@ class Agent:
             yaw_limit_rad=math.radians(self.cfg.model.nozzle_yaw_limit_deg),
             previous=self.jets,
         )
-        enable = self.armed and self.failsafes.action is not Action.STOP
-        self.counter = (self.counter + 1) % 16
-        for sp in setpoints(self.jets, self.counter, enable):
-            self._send_can(thrusters.encode(sp))
+        self._send_setpoints(self.jets, self.armed and self.failsafes.action is not Action.STOP)
 
     def _sensors_in(self) -> None:
         q = self.mesh.sensors
@@ -220,19 +247,21 @@ class Agent:
         while (frame := self.bus.recv(timeout=0.0)) is not None:
             if self.can_log is not None:
                 frame.timestamp = t
-                self.can_log(frame)
+                with self._can_lock:  # the watchdog may be logging what it sends
+                    self.can_log(frame)
             try:
                 rec = thrusters.decode(frame)
             except CanFrameError as exc:
-                self.counters[f"can_bad_{exc.reason}"] += 1
+                bad = self.can.bad
+                bad[exc.reason] = bad.get(exc.reason, 0) + 1
                 continue
             if isinstance(rec, EscStatus):
-                self.counters["esc_status"] += 1
+                self.can.esc_status += 1
                 if rec.fault:
-                    self.counters["esc_fault_reports"] += 1
+                    self.can.esc_fault_reports += 1
                 self.jet_faults[rec.thruster] = rec.fault
             elif isinstance(rec, EscHeartbeat):
-                self.counters["esc_heartbeat"] += 1
+                self.can.esc_heartbeat += 1
                 self.last.esc_heartbeat = t
         heartbeat_ok = (
             self.last.esc_heartbeat is not None
@@ -250,16 +279,22 @@ class Agent:
             out |= f
         return out
 
-    def _send_can(self, frame: can.Message) -> None:
-        try:
-            self.bus.send(frame)
-            self.can_frames += 1
-        except can.CanError:
-            self.counters["can_send_errors"] += 1
-            return
-        if self.can_log is not None:
-            frame.timestamp, frame.is_rx = self.clock.t, False
-            self.can_log(frame)
+    def _send_setpoints(self, jets: JetCommand, enable: bool) -> None:
+        """One round of set-points, a frame per jet. The loop and the stall watchdog both
+        send: a round, its rolling counter, the sent count and the log go under one lock."""
+        with self._can_lock:
+            self.counter = (self.counter + 1) % 16
+            for sp in setpoints(jets, self.counter, enable):
+                frame = thrusters.encode(sp)
+                try:
+                    self.bus.send(frame)
+                except can.CanError:
+                    self.can.send_errors += 1
+                    continue
+                self.can.sent += 1
+                if self.can_log is not None:
+                    frame.timestamp, frame.is_rx = self.clock.t, False
+                    self.can_log(frame)
 
     def _control(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         action = self.failsafes.action
@@ -281,7 +316,7 @@ class Agent:
         gyro = imu.gyro_rad_s if imu else (0.0, 0.0, 0.0)
         try:
             return self.controller.update(
-                0.02,
+                self.fast_task.period,
                 goal,
                 self.speed,
                 self.ekf.position,
@@ -290,21 +325,37 @@ class Agent:
                 gyro,
             )
         except ValueError:
-            self.counters["control_invalid"] += 1
+            self.control_invalid += 1
             return np.zeros(3), np.zeros(3)
 
     # ------------------------------------------------------------------ stage loop
+    @property
+    def brain_runs(self) -> bool:
+        """The stage task steps the brain (and so takes frames) only while searching."""
+        return self.goto is None and self.searching and self.armed and not self.returning
+
+    def _modem_rx(self, t: float) -> None:
+        """Take what the modem received, for this tick's stage run."""
+        runs = self.brain_runs
+        if runs and self.clock.lockstep and self.mesh.rx_through >= 0:
+            # the acoustic emulator marks each tick it has delivered: wait for this one, so
+            # that what the brain hears on a tick is the same on every run
+            deadline = time.monotonic() + MODEM_WAIT_S
+            while self.mesh.rx_through < t - 1e-9 and time.monotonic() < deadline:
+                time.sleep(0.0005)
+        frames = self.mesh.take_rx()
+        self.modem_received += len(frames)
+        if runs:
+            self.inbox.extend(frames)  # the brain decodes and checks them, once
+        else:
+            self.modem_dropped_idle += len(frames)
+
     def _stage(self, t: float) -> None:
         if self.goto is not None:
             self.goal = self.goto
             return
-        if not (self.searching and self.armed) or self.returning:
+        if not self.brain_runs:
             return
-        if self.clock.lockstep and self.mesh.rx_through >= 0:
-            # the acoustic emulator marks each tick it has delivered; wait for this one
-            deadline = time.monotonic() + MODEM_WAIT_S
-            while self.mesh.rx_through < t - 1e-9 and time.monotonic() < deadline:
-                time.sleep(0.0005)
         sonar = self.sonar
         self.brain.status_flags = self._status_flags()
         out = self.brain.step(
@@ -326,20 +377,11 @@ class Agent:
         self.outbox.extend(out.frames)
         self._report_events()
 
-    # ------------------------------------------------------------------ modem
-    def _modem(self, t: float) -> None:
-        """Hand the brain's frames to the modem; take what it received, keeping only
-        frames that decode with the mission key (rejects counted by reason)."""
+    def _modem_tx(self, t: float) -> None:
+        """Hand the brain's frames of this tick to the modem."""
         for frame in self.outbox:
             self.mesh.send_frame(t, frame)
         self.outbox.clear()
-        for frame in self.mesh.take_rx():
-            try:
-                decode(frame, self.cfg.key)
-            except FrameError as exc:
-                self.modem_rejects[str(exc.reason)] += 1
-                continue
-            self.inbox.append(frame)
 
     def _report_events(self) -> None:
         for ev in self.brain.events[self._n_events :]:
@@ -374,31 +416,40 @@ class Agent:
 
     # ------------------------------------------------------------------ failsafes
     def _check_failsafes(self, t: float) -> None:
+        """Every rule but ``stall`` (the watchdog's), on agent time."""
         heard = self.mav.last_gcs_heartbeat if self.mav else None
-        # the rules run on agent time: the wall-clock silence, as an agent-time "last ok"
+        # the ground station lives in real time: its wall-clock silence, as an agent-time
+        # "last ok"
         gcs = None if heard is None else t - (time.monotonic() - heard)
-        for name, change in self.failsafes.update(
+        self._judge(
             t,
             {
                 "gcs_lost": gcs,
                 "ekf": self.health.last_healthy_t,
                 "esc": self.last.esc if self.armed else t,
                 "sensor": self.last.imu,
-                "stall": self._last_fast_t,
             },
-        ):
-            self.counters[f"failsafe_{name}_{change}"] += 1
-            text = mp.failsafe_text(name) if change == "tripped" else mp.failsafe_cleared_text(name)
-            self._texts.append(text)
-            log.warning("robot %d failsafe %s %s at t=%.2f", self.id, name, change, t)
+        )
+
+    def _judge(self, t: float, last_ok: dict[str, float | None]) -> None:
+        """Feed rules (from either thread); count, report and log what changed."""
+        with self._fs_lock:
+            for name, change in self.failsafes.update(t, last_ok):
+                tripped = change == "tripped"
+                counts = self.tripped if tripped else self.cleared
+                setattr(counts, name, getattr(counts, name) + 1)
+                text = mp.failsafe_text if tripped else mp.failsafe_cleared_text
+                self._texts.append(text(name))
+                log.warning(
+                    "robot %d failsafe %s %s at t=%.2f", self.id, name, change, self.clock.t
+                )
 
     def _watch(self) -> None:
-        while not self._stop.wait(0.2):
-            if (
-                time.monotonic() - self._loop_wall > self.cfg.failsafe.stall_timeout_s
-                and self.armed
-            ):
-                self.counters["stall_watchdog"] += 1
+        """The stall rule, judged on the wall clock from outside the loop it watches."""
+        while not self._stop.wait(WATCHDOG_PERIOD_S):
+            self._judge(time.monotonic(), {"stall": self._loop_wall})
+            if self.failsafes.rules["stall"].tripped:
+                self.stall_watchdog += 1  # the loop is blocked: nobody else tells the ESCs
                 self._disable_thrusters()
 
     def _disable_thrusters(self) -> None:
@@ -409,41 +460,44 @@ class Agent:
             yaw_limit_rad=math.radians(self.cfg.model.nozzle_yaw_limit_deg),
             previous=self.jets,
         )
-        self.counter = (self.counter + 1) % 16
-        for sp in setpoints(cmd, self.counter, False):
-            self._send_can(thrusters.encode(sp))
+        self._send_setpoints(cmd, False)
 
     # ------------------------------------------------------------------ telemetry
-    def _telemetry(self, t: float) -> None:
+    def _heartbeat(self, t: float) -> None:
         mav = self.mav
         if mav is None:
             return
-        self._telemetry_n += 1
-        n = self._telemetry_n
-        if n % 10 == 1:
-            mav.heartbeat(self.stage, self.armed)
-            present = mp.SENSORS_ALL
-            healthy = present
-            if self.health.reason is not None:
-                healthy &= ~mp.SENSOR_EKF
-            if self.esc_faults:
-                healthy &= ~mp.SENSOR_THRUSTERS
-            load = min(1000, int(1000 * self.scheduler.tasks[0].worst_run / 0.02))
-            mav.sys_status(present, healthy, load)
-            sd = float(np.sqrt(np.sum(self.ekf.position_sd**2)))
-            mav.named_float(t, mp.NamedFloat.EKF_PSTD, sd)
-            mav.named_float(t, mp.NamedFloat.SPEED_SP, self.speed)
-            mav.named_int(t, mp.NamedInt.TARGET_N, self._locked_count())
-        if n % 2 == 1:
-            imu = self.imu
-            rpy = (imu.attitude_rad[0], imu.attitude_rad[1], self.ekf.yaw) if imu else (0, 0, 0)
-            rates = imu.gyro_rad_s if imu else (0.0, 0.0, 0.0)
-            mav.attitude(t, rpy, rates)
-            mav.local_position(t, self.ekf.position, self.ekf.velocity)
-        for text in self._texts:
-            mav.text(text)
-        self._texts.clear()
-        mav.poll(self._on_command)
+        mav.heartbeat(self.stage, self.armed)
+        present = mp.SENSORS_ALL
+        healthy = present
+        if self.health.reason is not None:
+            healthy &= ~mp.SENSOR_EKF
+        if self.esc_faults:
+            healthy &= ~mp.SENSOR_THRUSTERS
+        fast = self.fast_task
+        mav.sys_status(present, healthy, min(1000, int(1000 * fast.worst_run / fast.period)))
+        mav.named_float(t, mp.NamedFloat.EKF_PSTD, self._position_sd())
+        mav.named_float(t, mp.NamedFloat.SPEED_SP, self.speed)
+        mav.named_int(t, mp.NamedInt.TARGET_N, self._locked_count())
+
+    def _telemetry_pose(self, t: float) -> None:
+        mav = self.mav
+        if mav is None:
+            return
+        imu = self.imu
+        rpy = (imu.attitude_rad[0], imu.attitude_rad[1], self.ekf.yaw) if imu else (0, 0, 0)
+        rates = imu.gyro_rad_s if imu else (0.0, 0.0, 0.0)
+        mav.attitude(t, rpy, rates)
+        mav.local_position(t, self.ekf.position, self.ekf.velocity)
+
+    def _telemetry(self, t: float) -> None:
+        mav = self.mav
+        while self._texts:  # drained without a link too: nobody else would
+            text = self._texts.popleft()
+            if mav is not None:
+                mav.text(text)
+        if mav is not None:
+            mav.poll(self._on_command)
 
     def _locked_count(self) -> int:
         return sum(1 for i in self.brain.targets.values() if i.flag is TargetFlag.SEARCHED)
@@ -478,20 +532,34 @@ class Agent:
         return None
 
     # ------------------------------------------------------------------ status
-    def _publish_status(self, t: float) -> None:
-        counters = dict(self.counters)
-        counters.update({f"ekf_rejected_{k}": v for k, v in self.ekf.rejected.items()})
-        counters["ekf_late_dropped"] = self.ekf.late_dropped
-        counters["can_frames_sent"] = self.can_frames
-        counters["modem_frames_sent"] = self.mesh.modem_frames
-        counters.update({f"modem_rejected_{k}": v for k, v in self.modem_rejects.items()})
-        counters.update({f"mesh_rejected_{k}": v for k, v in self.mesh.rejected.items()})
-        if self.mav:
-            counters.update({f"mavlink_command_{k}": v for k, v in self.mav.commands.items()})
-            counters.update({f"mavlink_rx_{k}": v for k, v in self.mav.received().items()})
-            counters["mavlink_sent"] = sum(self.mav.sent.values())
-        est = tuple(float(v) for v in self.ekf.position)
-        sd = float(np.sqrt(np.sum(self.ekf.position_sd**2)))
-        self.mesh.publish_status(
-            m.AgentStatus(t, self.id, int(self.stage), self.scheduler.figures(), counters, est, sd)
+    def _position_sd(self) -> float:
+        return float(np.sqrt(np.sum(self.ekf.position_sd**2)))
+
+    def counters(self) -> m.AgentCounters:
+        """Everything this robot counted, as its status carries it."""
+        bc = self.brain.counters
+        return m.AgentCounters(
+            can=self.can,
+            mavlink=self.mav.counts() if self.mav else m.MavlinkCounts(),
+            modem=m.ModemCounts(
+                sent=self.mesh.modem_frames,
+                received=self.modem_received,
+                dropped_idle=self.modem_dropped_idle,
+                frames_in=bc.frames_in,
+                frames_out=bc.frames_out,
+                duplicates=bc.duplicates,
+                rejects=dict(bc.rejects),
+            ),
+            mesh_rejected=dict(self.mesh.rejected),
+            ekf=m.EkfCounts(dict(self.ekf.rejected), self.ekf.late_dropped),
+            failsafe_tripped=self.tripped,
+            failsafe_cleared=self.cleared,
+            control_invalid=self.control_invalid,
+            stall_watchdog=self.stall_watchdog,
         )
+
+    def _publish_status(self, t: float) -> None:
+        est = tuple(float(v) for v in self.ekf.position)
+        figures, sd = self.scheduler.figures(), self._position_sd()
+        status = m.AgentStatus(t, self.id, int(self.stage), figures, self.counters(), est, sd)
+        self.mesh.publish_status(status)

@@ -4,6 +4,13 @@ A rule is fed the last time its condition was good (a heartbeat heard, the EKF h
 the ESCs fault-free, the IMU heard); it trips when that is ``timeout_s`` old and clears
 when the condition is good again. The agent acts on the most severe tripped action and
 reports every trip and clear (STATUSTEXT) and counts them. Pure logic.
+
+Each rule is judged on the clock its ``t`` and its feed come on. The agent's loop feeds
+every rule but ``stall`` on agent time (``gcs_lost``'s feed is the ground station's
+wall-clock silence put into agent time: the station lives in real time). Its watchdog
+thread feeds ``stall`` on the wall clock: agent time stops when the loop stops, so on it
+a stall would never last. ``update`` judges only the rules it is fed, so the two callers
+share one table.
 """
 
 from __future__ import annotations
@@ -61,15 +68,16 @@ class Failsafes:
             Rule("ekf", to.ekf_timeout_s, Action.SURFACE),  # EKF unhealthy
             Rule("esc", to.esc_timeout_s, Action.SURFACE),  # an ESC fault bit, or no heartbeat
             Rule("sensor", to.sensor_timeout_s, Action.STOP),  # the IMU silent: no prediction
-            Rule("stall", to.stall_timeout_s, Action.STOP),  # the fast loop stopped
+            Rule("stall", to.stall_timeout_s, Action.STOP),  # the loop stopped (wall seconds)
         ]
         return cls({r.name: r for r in rules})
 
     def update(self, t: float, last_ok: dict[str, float | None]) -> list[tuple[str, str]]:
-        """Feed each rule its last good time; returns (rule, 'tripped' | 'cleared') events."""
+        """Feed the named rules their last good time (the others keep their state); returns
+        (rule, 'tripped' | 'cleared') events."""
         events = []
-        for name, rule in self.rules.items():
-            change = rule.update(t, last_ok.get(name))
+        for name, last in last_ok.items():
+            change = self.rules[name].update(t, last)
             if change:
                 events.append((name, change))
         return events

@@ -72,9 +72,6 @@ class Scheduler:
         for task in self.tasks:
             task.next_due = now
 
-    def next_due(self) -> float:
-        return min(t.next_due for t in self.tasks)
-
     def run_due(self, now: float) -> int:
         """Run every task that is due at ``now``; returns how many ran."""
         ran = 0

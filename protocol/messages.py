@@ -8,11 +8,14 @@ positions are in the scenario frame (x, y horizontal, z depth positive down). Ti
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 import msgspec
 
 from protocol.scenario.schema import Fault
 
 Vec3 = tuple[float, float, float]
+_C = TypeVar("_C", bound="_Counts")
 
 
 class _Msg(msgspec.Struct, frozen=True, array_like=True, forbid_unknown_fields=False):
@@ -138,9 +141,83 @@ class LoopFigures(_Msg):
     run_max_ms: float = 0.0
 
 
-# The agent's failsafe rules by name (firmware_py.failsafe), as its status and STATUSTEXT
-# name them: the report lists every one, 0 trips included.
-FAILSAFE_RULES = ("gcs_lost", "ekf", "esc", "sensor", "stall")
+class _Counts(msgspec.Struct, array_like=True, forbid_unknown_fields=False):
+    """A block of counters: mutable, so the agent counts in it directly; every field has a
+    default, so a reader takes a status with fewer fields (an older writer) as zeros."""
+
+
+class CanCounts(_Counts):
+    """The agent's end of its CAN thruster bus."""
+
+    sent: int = 0  # frames handed to the bus
+    send_errors: int = 0  # frames the bus refused (python-can CanError)
+    esc_status: int = 0  # ESC status frames taken
+    esc_heartbeat: int = 0  # ESC heartbeat frames taken
+    esc_fault_reports: int = 0  # ESC status frames with a fault bit set
+    bad: dict[str, int] = {}  # frames that did not decode, by reason (CanFrameError)
+
+
+class MavlinkCounts(_Counts):
+    """The agent's end of its MAVLink link."""
+
+    sent: int = 0  # messages sent, every type
+    received: dict[str, int] = {}  # frames received, by signature (signed, unsigned, bad, ...)
+    commands: dict[str, int] = {}  # commands by outcome: accepted, "refused: <reason>"
+
+
+class ModemCounts(_Counts):
+    """Acoustic frames: what the modem carried, and what the search brain made of them."""
+
+    sent: int = 0  # frames handed to the modem (the acoustic emulator)
+    received: int = 0  # frames the modem handed over
+    dropped_idle: int = 0  # received while the brain was not running: never looked at
+    frames_in: int = 0  # frames the brain was given
+    frames_out: int = 0  # frames the brain made
+    duplicates: int = 0  # frames the brain had seen already
+    rejects: dict[str, int] = {}  # frames the brain refused, by reason (auth, crc, ...)
+
+
+class EkfCounts(_Counts):
+    rejected: dict[str, int] = {}  # measurements refused by the innovation gate, by sensor
+    late_dropped: int = 0  # measured before the oldest state the filter keeps
+
+
+class FailsafeCounts(_Counts):
+    """One count per failsafe rule (firmware_py.failsafe): the field names are the rule
+    names, as the agent's status and STATUSTEXT name them."""
+
+    gcs_lost: int = 0
+    ekf: int = 0
+    esc: int = 0
+    sensor: int = 0
+    stall: int = 0
+
+
+class AgentCounters(_Counts):
+    can: CanCounts = msgspec.field(default_factory=CanCounts)
+    mavlink: MavlinkCounts = msgspec.field(default_factory=MavlinkCounts)
+    modem: ModemCounts = msgspec.field(default_factory=ModemCounts)
+    mesh_rejected: dict[str, int] = {}  # mesh messages that did not decode, by topic name
+    ekf: EkfCounts = msgspec.field(default_factory=EkfCounts)
+    failsafe_tripped: FailsafeCounts = msgspec.field(default_factory=FailsafeCounts)
+    failsafe_cleared: FailsafeCounts = msgspec.field(default_factory=FailsafeCounts)
+    control_invalid: int = 0  # controller runs refused (a non-finite input): zero wrench
+    stall_watchdog: int = 0  # rounds of disable frames the stall watchdog sent itself
+
+
+def summed(a: _C, b: _C) -> _C:
+    """Two blocks of counters added field by field (dicts key by key): what two processes
+    of one robot counted in all."""
+    out: dict[str, object] = {}
+    for name in a.__struct_fields__:
+        x, y = getattr(a, name), getattr(b, name)
+        if isinstance(x, _Counts):
+            out[name] = summed(x, y)
+        elif isinstance(x, dict):
+            out[name] = {k: x.get(k, 0) + y.get(k, 0) for k in sorted(x.keys() | y.keys())}
+        else:
+            out[name] = x + y
+    return type(a)(**out)
 
 
 class AgentStatus(_Msg):
@@ -148,7 +225,7 @@ class AgentStatus(_Msg):
     id: int
     stage: int
     loops: dict[str, LoopFigures]
-    counters: dict[str, int]
+    counters: AgentCounters
     position_m: Vec3 = (0.0, 0.0, 0.0)  # the EKF's estimate, for the report's EKF error
     position_sd_m: float = 0.0
 

@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 from pymavlink.dialects.v20 import common as mav
 
 from protocol import mavlink as mp
+from protocol import messages as m
 from protocol.acoustic import Stage
 from protocol.transport.mavlink_link import Frame, check_command, open_link, send_ack
 
@@ -71,6 +72,10 @@ class MavlinkIO:
         for counts in self.link.signature_counts.values():
             out.update({sig.value: n for sig, n in counts.items()})
         return out
+
+    def counts(self) -> m.MavlinkCounts:
+        """This link's counters, as the agent's status carries them."""
+        return m.MavlinkCounts(sum(self.sent.values()), dict(self.received()), dict(self.commands))
 
     # ---------------------------------------------------------------- commands in
     def poll(self, handle: Handler, budget: int = 20) -> None:

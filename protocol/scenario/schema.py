@@ -199,14 +199,15 @@ class ControlGains(_Table):
 
 class FailsafeTimeouts(_Table):
     """``[failsafe]``: how long each failsafe rule's cause must last before it trips
-    (firmware_py.failsafe), in sim seconds."""
+    (firmware_py.failsafe), in sim seconds; the stall watchdog's in wall seconds, since
+    agent time stops with the loop it watches."""
 
     gcs_lost_timeout_s: float = 5.0  # the ground station's heartbeat, once it was heard
     ekf_timeout_s: float = 2.0  # the EKF unhealthy
     esc_timeout_s: float = 0.5  # an ESC fault bit, or the ESC heartbeat gone
     esc_heartbeat_timeout_s: float = 3.0  # the ESC heartbeat counts as gone after this
     sensor_timeout_s: float = 1.0  # the IMU silent
-    stall_timeout_s: float = 2.0  # the fast loop took no tick
+    stall_timeout_s: float = 2.0  # the loop took no tick (wall seconds)
 
 
 class _Fault(_Table, tag_field="kind"):

@@ -26,6 +26,7 @@ from typing import Any
 import msgspec
 import zenoh
 
+from protocol import messages as m
 from protocol import topics as T
 from protocol.mission_key import load_key, write_key
 from protocol.scenario import LAUNCHER_FAULTS, Scenario
@@ -156,7 +157,8 @@ class Mission:
                 self._reap(robot)
                 last = self.watch.status.pop(robot, None)  # the new process reports anew
                 if last is not None:
-                    self.robots[robot].earlier.update(last.counters)
+                    facts = self.robots[robot]
+                    facts.earlier = m.summed(facts.earlier, last.counters)
                 self._start_agent(robot)
                 down = self.robots[robot].down
                 if down and down[-1][1] is None:

@@ -8,6 +8,9 @@ Counters come from three sides of each link and are reported with their cause:
 - MAVLink: frames the ground station received and the sequence gaps it counted, and what
   the agent received by signature (signed, unsigned, bad) and did with commands;
 - the mesh: messages that did not decode, per topic, and modem frames refused, per reason.
+
+The agent's side comes from its typed status (``protocol.messages.AgentCounters``); the
+report's ``counters`` is the same, flat, under the names earlier reports gave them.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ class RobotFacts:
     exit_codes: list[int | None] = field(default_factory=list)
     down: list[list[float | None]] = field(default_factory=list)  # [[killed at, back at], ...]
     # what the earlier processes counted, each to its last status: a new one counts from 0
-    earlier: Counter[str] = field(default_factory=Counter)
+    earlier: m.AgentCounters = field(default_factory=m.AgentCounters)
 
 
 @dataclass
@@ -44,34 +47,68 @@ class RunFacts:
     gcs: Mapping[str, Any] | None  # the ground station's own report.json, if it wrote one
 
 
-def _prefixed(counters: Mapping[str, int], prefix: str) -> dict[str, int]:
-    return {k[len(prefix) :]: n for k, n in sorted(counters.items()) if k.startswith(prefix)}
+_RULES = m.FailsafeCounts.__struct_fields__  # the failsafe rules, by name
 
 
-def _can(agent: Mapping[str, int], sim: Mapping[str, int]) -> dict[str, Any]:
-    esc_bad = _prefixed(sim, "esc_bad_")
-    agent_bad = _prefixed(agent, "can_bad_")
+def _keyed(prefix: str, counts: Mapping[str, int]) -> dict[str, int]:
+    return {f"{prefix}{k}": n for k, n in sorted(counts.items())}
+
+
+def flat(c: m.AgentCounters) -> dict[str, int]:
+    """The agent's counters as one sorted map, under the names report.json gives them."""
+    can, mav, modem = c.can, c.mavlink, c.modem
+    out = {
+        "can_frames_sent": can.sent,
+        "can_send_errors": can.send_errors,
+        "esc_status": can.esc_status,
+        "esc_heartbeat": can.esc_heartbeat,
+        "esc_fault_reports": can.esc_fault_reports,
+        **_keyed("can_bad_", can.bad),
+        "mavlink_sent": mav.sent,
+        **_keyed("mavlink_rx_", mav.received),
+        **_keyed("mavlink_command_", mav.commands),
+        "modem_frames_sent": modem.sent,
+        "modem_frames_received": modem.received,
+        "modem_dropped_idle": modem.dropped_idle,
+        "modem_frames_in": modem.frames_in,
+        "modem_frames_out": modem.frames_out,
+        "modem_duplicates": modem.duplicates,
+        **_keyed("modem_rejected_", modem.rejects),
+        **_keyed("mesh_rejected_", c.mesh_rejected),
+        **_keyed("ekf_rejected_", c.ekf.rejected),
+        "ekf_late_dropped": c.ekf.late_dropped,
+        **{f"failsafe_{r}_tripped": getattr(c.failsafe_tripped, r) for r in _RULES},
+        **{f"failsafe_{r}_cleared": getattr(c.failsafe_cleared, r) for r in _RULES},
+        "control_invalid": c.control_invalid,
+        "stall_watchdog": c.stall_watchdog,
+    }
+    return dict(sorted(out.items()))
+
+
+def _can(c: m.CanCounts, sim: Mapping[str, int]) -> dict[str, Any]:
+    # the sim's counters are still one flat map (SimStats.robots): its ESC's refusals
+    esc_bad = {k: n for k, n in sorted(sim.items()) if k.startswith("esc_bad_")}
     return {
-        "sent_by_agent": agent.get("can_frames_sent", 0),
+        "sent_by_agent": c.sent,
         "taken_by_esc": sim.get("can_received", 0),
         "esc_timeouts": sim.get("esc_timeouts", 0),
-        "esc_fault_reports": agent.get("esc_fault_reports", 0),
-        "send_errors": agent.get("can_send_errors", 0),
+        "esc_fault_reports": c.esc_fault_reports,
+        "send_errors": c.send_errors,
         "drops": {
             "fault": sim.get("can_dropped_fault", 0),
-            **{f"esc_bad_{k}": n for k, n in esc_bad.items()},
-            **{f"agent_bad_{k}": n for k, n in agent_bad.items()},
+            **esc_bad,
+            **_keyed("agent_bad_", c.bad),
         },
     }
 
 
-def _mavlink(agent: Mapping[str, int], gcs_robot: Mapping[str, Any] | None) -> dict[str, Any]:
+def _mavlink(c: m.MavlinkCounts, gcs_robot: Mapping[str, Any] | None) -> dict[str, Any]:
     gcs_robot = gcs_robot or {}
     return {
-        "sent_by_agent": agent.get("mavlink_sent", 0),
+        "sent_by_agent": c.sent,
         "received_by_gcs": gcs_robot.get("received", 0),
-        "agent_received": _prefixed(agent, "mavlink_rx_"),
-        "commands": _prefixed(agent, "mavlink_command_"),
+        "agent_received": dict(sorted(c.received.items())),
+        "commands": dict(sorted(c.commands.items())),
         "drops": {"sequence_gap": gcs_robot.get("missed", 0)},
         "gcs_final_link": gcs_robot.get("final_link"),
     }
@@ -79,9 +116,7 @@ def _mavlink(agent: Mapping[str, int], gcs_robot: Mapping[str, Any] | None) -> d
 
 def _robot(w: Watch, rid: int, facts: RobotFacts, gcs: Mapping[str, Any] | None) -> dict:
     st = w.status.get(rid)
-    agent = Counter(facts.earlier)
-    agent.update(st.counters if st else {})  # update, not +: it keeps the zero counts
-    agent = dict(sorted(agent.items()))
+    c = m.summed(facts.earlier, st.counters) if st else facts.earlier
     sim = w.sim.robots.get(str(rid), {}) if w.sim else {}
     sq = w.ekf_sq.get(rid, [])
     gcs_robot = (gcs or {}).get("robots", {}).get(str(rid))
@@ -102,20 +137,20 @@ def _robot(w: Watch, rid: int, facts: RobotFacts, gcs: Mapping[str, Any] | None)
         "ekf_error_rms_m": round(float(np.sqrt(np.mean(sq))), 3) if sq else None,
         "path_length_m": round(w.path_m[rid], 1),
         "collisions": sim.get("collisions", 0),
-        "can": _can(agent, sim),
-        "mavlink": _mavlink(agent, gcs_robot),
+        "can": _can(c.can, sim),
+        "mavlink": _mavlink(c.mavlink, gcs_robot),
         "mesh": {
-            "rejected": _prefixed(agent, "mesh_rejected_"),
-            "modem_rejected": _prefixed(agent, "modem_rejected_"),
+            "rejected": dict(sorted(c.mesh_rejected.items())),
+            "modem_rejected": dict(sorted(c.modem.rejects.items())),
         },
-        "failsafes": {name: agent.get(f"failsafe_{name}_tripped", 0) for name in m.FAILSAFE_RULES},
+        "failsafes": {r: getattr(c.failsafe_tripped, r) for r in _RULES},
         "process": {
             "starts": len(facts.exit_codes),
             "exit_codes": facts.exit_codes,
             "down": facts.down,
         },
         "exit_code": facts.exit_codes[-1] if facts.exit_codes else None,
-        "counters": agent,
+        "counters": flat(c),
     }
 
 

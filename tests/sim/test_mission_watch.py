@@ -24,5 +24,6 @@ def test_time_and_truth_stop_at_the_end_while_final_counters_still_come():
     w.on_clock(m.Clock(75, 1.5, 0.02, "speedup", 4.0))
     w.on_truth(truth(1.5, 15.0))
     assert w.t == 1.0 and w.path_m[1] == 2.0 and w.truth[1].t == 1.0
-    w.on_status(m.AgentStatus(1.5, 1, 1, {}, {"can_frames_sent": 400}, (12.0, 50.0, 20.0), 0.1))
-    assert w.status[1].counters == {"can_frames_sent": 400}
+    counters = m.AgentCounters(can=m.CanCounts(sent=400))
+    w.on_status(m.AgentStatus(1.5, 1, 1, {}, counters, (12.0, 50.0, 20.0), 0.1))
+    assert w.status[1].counters.can.sent == 400

@@ -160,19 +160,39 @@ def test_commands_signed_accepted_unsigned_refused(robot_and_gcs):
     assert mp.is_armed(hb.msg)  # the disarm was not executed
 
 
+def agent_clock_s(link, until, timeout: float):
+    """Read the robot's frames until ``until(msg)``: (that frame, the robot's own clock in
+    s, from the last LOCAL_POSITION_NED before it); (None, clock) at the timeout."""
+    t_agent, deadline = None, time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        f = link.recv(0.05)
+        if f is None or f.msg.get_srcSystem() != 1:
+            continue
+        if f.msg.get_type() == "LOCAL_POSITION_NED":
+            t_agent = f.msg.time_boot_ms / 1000
+        elif until(f.msg):
+            return f, t_agent
+    return None, t_agent
+
+
 def test_ground_station_loss_failsafe_fires_at_five_seconds(robot_and_gcs):
     gcs = robot_and_gcs("--autostart")
     assert wait_for(gcs, "HEARTBEAT", 30, lambda m: m.get_srcSystem() == 1)
-    for i in range(4):  # the ground station is heard for a while
-        if i:
-            time.sleep(0.5)
+    for _ in range(3):  # the ground station is heard for a while
         gcs.mav.heartbeat_send(mp.mav.MAV_TYPE_GCS, mp.mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        time.sleep(0.5)
+    # the robot's clock just before the last heartbeat: what it reads when it hears it is later
+    _, before = agent_clock_s(gcs, lambda m: False, 0.3)
+    gcs.mav.heartbeat_send(mp.mav.MAV_TYPE_GCS, mp.mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
     last = time.monotonic()
-    text = wait_for(gcs, "STATUSTEXT", 15, lambda m: "gcs_lost" in m.text)
-    assert text is not None
-    took = time.monotonic() - last
-    # 5 s of silence on the wall clock, plus up to a 10 Hz task period each to hear the
-    # heartbeat, to judge the rule and to send the text, and whatever the loops run late
-    # on a loaded machine; never before the 5 s
-    assert 4.9 <= took <= 6.0, took
-    assert "failsafe" in text.msg.text
+    text, at = agent_clock_s(gcs, lambda m: m.get_type() == "STATUSTEXT" and "gcs_lost" in m.text,
+                             15)  # fmt: skip
+    assert text is not None and "failsafe" in text.msg.text
+    # never before 5 s of silence: this test cannot see the text before the robot sends it
+    assert time.monotonic() - last >= 4.9
+    # and not much after, on the robot's own clock (which a realtime sim keeps at or behind
+    # the wall's, so a slow sim cannot stretch it, nor can this test's reading late): 5 s,
+    # plus up to a 10 Hz task period each to hear the heartbeat, to judge the rule and to
+    # send the text, a 5 Hz one between position reports, and the loops' lateness
+    assert before is not None and at is not None
+    assert at - before <= 6.0, (before, at)

@@ -1,9 +1,15 @@
 """``asr-swarm gcs`` against the real sim bridge and two agents: robots appear, get lost
 and come back, commands are acknowledged, the tlog reads back, and MAVProxy on the
-forwarded port sees every robot."""
+forwarded port sees every robot.
+
+The processes are shared by the module (starting them is most of the time), so no test
+relies on another having run before it: each waits for what it needs, puts back what it
+changes (the robots disarmed, the agent resumed, a ground station running), and windows
+are judged on the ground station's own timestamps, not on when this test read a line."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import shutil
@@ -72,6 +78,21 @@ def swarm(tmp_path_factory):
     port, fwd = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
     procs: list[subprocess.Popen] = []
     mp_out = (tmp / "mavproxy.out").open("w")
+    out: dict = {"tmp": tmp}
+    runs = itertools.count()
+
+    def start_gcs() -> None:
+        """A ground station on the agents' port, with a tlog and report of its own."""
+        run = tmp / f"run{next(runs)}"
+        run.mkdir()
+        proc = asr("gcs", "--listen", f"udpin:127.0.0.1:{port}", "--key", str(keyfile),
+                   "--headless", "--tlog", str(run / "run.tlog"), "--report",
+                   str(run / "report"), "--out", f"udpout:127.0.0.1:{fwd}",
+                   stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                   stderr=subprocess.PIPE)  # fmt: skip
+        procs.append(proc)
+        out.update(gcs=Gcs(proc), run=run)
+
     try:
         procs.append(asr("sim", "--scenario", str(sc), "--listen", ep, "--duration", "120",
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))  # fmt: skip
@@ -80,19 +101,15 @@ def swarm(tmp_path_factory):
                 [MAVPROXY, f"--master=udpin:127.0.0.1:{fwd}", "--daemon", "--non-interactive"],
                 cwd=tmp, stdin=subprocess.DEVNULL, stdout=mp_out, stderr=subprocess.STDOUT,
             ))  # fmt: skip
-        gcs_proc = asr("gcs", "--listen", f"udpin:127.0.0.1:{port}", "--key", str(keyfile),
-                       "--headless", "--tlog", str(tmp / "run.tlog"), "--report",
-                       str(tmp / "report"), "--out", f"udpout:127.0.0.1:{fwd}",
-                       stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                       stderr=subprocess.PIPE)  # fmt: skip
-        procs.append(gcs_proc)
+        start_gcs()
         agents = {}
         for i in (1, 2):
             agents[i] = asr("agent", "--scenario", str(sc), "--id", str(i), "--connect", ep,
                             "--gcs", f"udpout:127.0.0.1:{port}", "--key", str(keyfile),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
         procs += agents.values()
-        yield {"gcs": Gcs(gcs_proc), "agents": agents, "tmp": tmp}
+        out.update(agents=agents, start_gcs=start_gcs)
+        yield out
     finally:
         for p in reversed(procs):
             if p.poll() is None:
@@ -116,15 +133,21 @@ def first_heartbeats(tlog: Path) -> dict[int, float]:
     return first
 
 
-def test_robots_appear_within_two_seconds_of_their_first_heartbeat(swarm):
-    gcs = swarm["gcs"]
+def robots_up(gcs: Gcs) -> dict[int, dict]:
+    """Each robot's ``appeared`` event, once the station has seen it."""
     seen = {i: gcs.wait_event(30, id=i, event="appeared") for i in (1, 2)}
     assert all(seen.values()), gcs.lines[-5:]
+    return {i: hit[1] for i, hit in seen.items() if hit}
+
+
+def test_robots_appear_within_two_seconds_of_their_first_heartbeat(swarm):
+    gcs = swarm["gcs"]
+    seen = robots_up(gcs)
     assert gcs.wait_event(10, id=2, event="stage") and gcs.wait_event(10, id=1, event="stage")
     time.sleep(1.5)  # the tlog is flushed once a second
-    first = first_heartbeats(swarm["tmp"] / "run.tlog")
-    for i, (t_read, _) in seen.items():
-        assert t_read - first[i] < 2.0
+    first = first_heartbeats(swarm["run"] / "run.tlog")
+    for i, event in seen.items():
+        assert event["t"] - first[i] < 2.0  # both stamped by the station
     robot_lines = [o for _, o in gcs.lines if o["type"] == "robot"]
     assert {o["id"] for o in robot_lines} == {1, 2}
     last = robot_lines[-1]
@@ -133,44 +156,63 @@ def test_robots_appear_within_two_seconds_of_their_first_heartbeat(swarm):
 
 def test_commands_are_acknowledged(swarm):
     gcs = swarm["gcs"]
+    robots_up(gcs)
     start = len(gcs.lines)
-    gcs.send("arm all")
-    for i in (1, 2):
-        hit = gcs.wait_event(10, start, id=i, event="ack", command=400)
-        assert hit and hit[1]["result"] == "ACCEPTED", gcs.lines[start:]
-    start = len(gcs.lines)
-    gcs.send("start 1")
-    hit = gcs.wait_event(10, start, id=1, event="ack", command=300)
-    assert hit and hit[1]["result"] == "ACCEPTED"
-    assert gcs.wait_event(5, start, id=1, event="stage", stage="CRUISE")
-    gcs.send("bogus 1")
-    assert gcs.wait_event(5, start, event="error")
+    try:
+        gcs.send("arm all")
+        for i in (1, 2):
+            hit = gcs.wait_event(10, start, id=i, event="ack", command=400)
+            assert hit and hit[1]["result"] == "ACCEPTED", gcs.lines[start:]
+        start = len(gcs.lines)
+        gcs.send("start 1")
+        hit = gcs.wait_event(10, start, id=1, event="ack", command=300)
+        assert hit and hit[1]["result"] == "ACCEPTED"
+        assert gcs.wait_event(5, start, id=1, event="stage", stage="CRUISE")
+        gcs.send("bogus 1")
+        assert gcs.wait_event(5, start, event="error")
+    finally:  # as they were: disarmed, idle
+        start = len(gcs.lines)
+        gcs.send("disarm all")
+        for i in (1, 2):
+            assert gcs.wait_event(10, start, id=i, event="ack", command=400)
+            assert gcs.wait(5, start, type="robot", id=i, stage="IDLE", armed=False)
 
 
-def test_robot_lost_after_five_seconds_of_silence_and_back(swarm):
+@pytest.fixture(scope="module")
+def robot2_lost(swarm):
+    """Robot 2's agent stopped for 7 s and resumed, once for the module: what the station
+    said meanwhile (its lines from ``start``) and when the agent was resumed."""
     gcs, agent = swarm["gcs"], swarm["agents"][2]
+    robots_up(gcs)
     start = len(gcs.lines)
     agent.send_signal(signal.SIGSTOP)
     stopped = time.time()
     try:
         lost = gcs.wait_event(9, start, id=2, event="lost")
-        assert lost, gcs.lines[start:]
-        # declared at the first once-a-second check past 5 s: the check before still had it
-        # up (judged by the station's own clock, not by how soon this test got the line)
-        assert lost[1]["heartbeat_age_s"] > 5.0
-        before = [o for _, o in gcs.lines[start : gcs.lines.index(lost)]
-                  if o["type"] == "robot" and o["id"] == 2]  # fmt: skip
-        assert before and before[-1]["link"] == "up", before[-1:]
-        assert before[-1]["heartbeat_age_s"] <= 5.0
         time.sleep(max(0.0, stopped + 7.0 - time.time()))
     finally:
         agent.send_signal(signal.SIGCONT)
     resumed = time.time()
     back = gcs.wait_event(5, start, id=2, event="back")
-    assert back and back[0] - resumed < 2.5
+    up = back and gcs.wait(3, gcs.lines.index(back), type="robot", id=2, link="up")
+    return {"gcs": gcs, "start": start, "lost": lost, "back": back, "up": up, "resumed": resumed}
+
+
+def test_robot_lost_after_five_seconds_of_silence_and_back(robot2_lost):
+    r = robot2_lost
+    gcs, start, lost, back = r["gcs"], r["start"], r["lost"], r["back"]
+    assert lost, gcs.lines[start:]
+    # declared at the first once-a-second check past 5 s: the check before still had it
+    # up (judged by the station's own clock, not by how soon this test got the line)
+    assert lost[1]["heartbeat_age_s"] > 5.0
+    before = [o for _, o in gcs.lines[start : gcs.lines.index(lost)]
+              if o["type"] == "robot" and o["id"] == 2]  # fmt: skip
+    assert before and before[-1]["link"] == "up", before[-1:]
+    assert before[-1]["heartbeat_age_s"] <= 5.0
+    assert back and back[1]["t"] - r["resumed"] < 2.5  # stamped by the station
     assert not gcs.wait_event(0, start, id=1, event="lost")
-    assert gcs.wait(3, start, type="robot", id=2, link="lost")
-    assert gcs.wait(3, gcs.lines.index(back), type="robot", id=2, link="up")
+    assert gcs.wait(0, start, type="robot", id=2, link="lost")
+    assert r["up"]
 
 
 @pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy (pip install MAVProxy) not installed")
@@ -185,25 +227,30 @@ def test_mavproxy_on_the_forwarded_port_sees_every_robot(swarm):
     assert "Detected vehicle 1:1" in text and "Detected vehicle 2:1" in text, text
 
 
-def test_clean_exit_tlog_reads_back_and_report(swarm):
-    gcs, tmp = swarm["gcs"], swarm["tmp"]
+def test_clean_exit_tlog_reads_back_and_report(swarm, robot2_lost):
+    gcs, run = swarm["gcs"], swarm["run"]
+    robots_up(gcs)
     gcs.proc.send_signal(signal.SIGINT)
-    assert gcs.proc.wait(timeout=20) == 0
+    try:
+        assert gcs.proc.wait(timeout=20) == 0
+    finally:
+        swarm["start_gcs"]()  # a station for the tests that come after
     assert "Traceback" not in gcs.proc.stderr.read()
     dump = subprocess.run(
         [sys.executable, "-m", "pymavlink.tools.mavlogdump", "--show-source", "--types",
-         "HEARTBEAT", str(tmp / "run.tlog")],
+         "HEARTBEAT", str(run / "run.tlog")],
         capture_output=True, text=True, timeout=30, env={**os.environ, "MAVLINK20": "1"},
     )  # fmt: skip
     assert dump.returncode == 0, dump.stderr
     lines = dump.stdout.splitlines()
     for i in (1, 2):
         assert any(f"srcSystem={i} " in line for line in lines), lines[:3]
-    report = json.loads((tmp / "report" / "report.json").read_text())
+    report = json.loads((run / "report" / "report.json").read_text())
     assert set(report["robots"]) == {"1", "2"}
+    assert robot2_lost["gcs"] is gcs  # the stop was seen by this station
     assert report["robots"]["2"]["max_heartbeat_gap_s"] > 5.0
     for png in ("tracks.png", "stages.png", "link.png"):
-        assert (tmp / "report" / png).stat().st_size > 1000
+        assert (run / "report" / png).stat().st_size > 1000
 
 
 @pytest.mark.parametrize(

@@ -33,7 +33,12 @@ def test_mission_runs_every_process_and_reports_the_lock(tmp_path):
     assert target["locked"] and target["locked_by"] == 1
     assert 0 < target["locked_at_s"] <= report["sim_time_s"]
     robot = report["robots"]["1"]
-    assert {"fast", "stage", "modem", "telemetry", "failsafe", "status"} <= set(robot["loops"])
+    tasks = ["fast", "modem_rx", "stage", "modem_tx", "heartbeat", "telemetry_pose",
+             "telemetry", "failsafe", "status"]  # fmt: skip
+    assert list(robot["loops"]) == tasks  # the agent's table, in its order
+    # the brain's frames left on the tick it made them: none were still waiting at the end
+    c = robot["counters"]
+    assert c["modem_frames_sent"] == c["modem_frames_out"] > 0, c
     assert robot["ekf_error_rms_m"] is not None and robot["ekf_error_rms_m"] < 2.0
     assert robot["path_length_m"] > 0
     assert all(code == 0 for code in report["processes"].values()), report["processes"]
