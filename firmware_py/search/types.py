@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from protocol.acoustic import Stage
 from protocol.scenario import SearchParams
+from protocol.scenario.signal_model import intensity_at, radius_for
 
 Vec = NDArray[np.float64]
 
@@ -45,7 +46,11 @@ STAGE_OF_FLAG = {
 
 @dataclass(frozen=True)
 class SignalModel:
-    """Eq. 1's parameters and the thresholds: the robot's knowledge of its own sensor."""
+    """Eq. 1's parameters and the thresholds: the robot's knowledge of its own sensor.
+
+    Eq. 1 itself, edges included, is the protocol's (``protocol.scenario.signal_model``):
+    the brain evaluates the very function the world's sensors do.
+    """
 
     i_max: float
     i_min: float
@@ -56,15 +61,11 @@ class SignalModel:
 
     def at(self, distance_m: float) -> float:
         """S of one target at a distance (Eq. 1, clipped)."""
-        if distance_m <= self.dis_min_m:
-            return self.i_max
-        if distance_m > self.dis_max_m:
-            return self.i_min
-        return self.i_max / distance_m
+        return intensity_at(distance_m, self)
 
     def radius(self, level: float) -> float:
-        """Distance within which one target gives at least ``level``."""
-        return min(max(self.i_max / level, self.dis_min_m), self.dis_max_m)
+        """Distance within which one target gives at least ``level`` (``radius_for``)."""
+        return radius_for(level, self)
 
 
 @dataclass(frozen=True)

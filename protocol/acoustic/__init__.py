@@ -2,12 +2,22 @@
 
 ``encode(msg, key)`` makes a frame of a fixed size per message type (at most
 ``MAX_FRAME_BYTES``); ``decode(data, key)`` returns the message or raises ``FrameError``.
+The field specs a sender needs (``POSITION``, ``INTENSITY``, ...) clamp a value into
+their range, so no sender restates the ranges.
 """
 
 from protocol.acoustic.codec import MAX_FRAME_BYTES, SIZES, VERSION, decode, encode
 from protocol.acoustic.fields import FrameError, Reason, quantisation_error
 from protocol.acoustic.messages import (
+    COST,
+    FITNESS,
+    INTENSITY,
+    ITERATION,
+    POSITION,
     SCHEMAS,
+    SEQ,
+    TARGET_NUMBER,
+    TRIALS,
     Award,
     Bid,
     Locked,
@@ -21,9 +31,17 @@ from protocol.acoustic.messages import (
 )
 
 __all__ = [
+    "COST",
+    "FITNESS",
+    "INTENSITY",
+    "ITERATION",
     "MAX_FRAME_BYTES",
+    "POSITION",
     "SCHEMAS",
+    "SEQ",
     "SIZES",
+    "TARGET_NUMBER",
+    "TRIALS",
     "VERSION",
     "Award",
     "Bid",

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import enum
 import operator
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -85,6 +85,10 @@ class Scaled:
     def max_error(self) -> float:
         return self.resolution / 2
 
+    def clamp(self, value: float) -> float:
+        """``value`` moved into ``min``..``max``: what a sender may always encode."""
+        return float(min(max(value, self.min), self.max))
+
     def encoder(self, shift: int, path: str) -> Encoder:
         lo, hi, steps = self.min, self.max, self.steps
         scale, offset = self._scale()
@@ -135,6 +139,14 @@ class UInt:
     @property
     def top(self) -> int:
         return (1 << self.bits) - 1 if self.max is None else self.max
+
+    def clamp(self, value: int) -> int:
+        """``value`` moved into ``min``..``top``: a count that saturates at the field's end."""
+        return min(max(value, self.min), self.top)
+
+    def wrap(self, value: int) -> int:
+        """``value`` counted modulo the field's range: a counter that wraps (a sequence)."""
+        return self.min + (value - self.min) % (self.top - self.min + 1)
 
     @property
     def max_error(self) -> float:
@@ -261,6 +273,10 @@ class Group:
     @property
     def bits(self) -> int:
         return sum(p.bits for p in self.parts)
+
+    def clamp(self, value: Iterable[float]) -> tuple:
+        """Each part clamped into its range (a group of Scaled or UInt parts: a position)."""
+        return tuple(p.clamp(v) for p, v in zip(self.parts, value, strict=True))
 
     @property
     def max_error(self) -> float:

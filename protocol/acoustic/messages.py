@@ -107,7 +107,7 @@ class Locked(msgspec.Struct, frozen=True):
 Message = Status | Notice | Bid | Award | Share | Locked
 
 
-# The shared field specs, declared once.
+# The field specs, declared once; senders clamp (or wrap) values with them.
 def robot_id(name: str) -> UInt:
     """A robot id: 8 bits, 1..254 (0 is reserved, 255 unused)."""
     return UInt(name, 8, 1, 254)
@@ -121,10 +121,16 @@ POSITION = Group(
         Scaled("z", -10.0, 500.0, 0.1),
     ),
 )
-TARGET = Group("target", (robot_id("owner"), UInt("number", 4)), make=TargetRef)
+TARGET_NUMBER = UInt("number", 4)  # the owner's own counter of the targets it noticed
+TARGET = Group("target", (robot_id("owner"), TARGET_NUMBER), make=TargetRef)
 INTENSITY = Scaled("intensity", 0.0, 655.35, 0.01)
+COST = Scaled("cost", 0.0, 3276.7, 0.1)
+FITNESS = Scaled("fitness", -10.0, 645.35, 0.01)
+ITERATION = UInt("iteration", 8)
+TRIALS = UInt("trials", 4)
+SEQ = UInt("seq", 8)
 
-HEADER_FIELDS: tuple[Field, ...] = (robot_id("src"), UInt("seq", 8))
+HEADER_FIELDS: tuple[Field, ...] = (robot_id("src"), SEQ)
 
 
 @dataclass(frozen=True)
@@ -139,18 +145,8 @@ class Schema:
 SCHEMAS: tuple[Schema, ...] = (
     Schema(1, Status, (POSITION, Enumerated("stage", Stage, 3), Flags("flags", StatusFlag, 5))),
     Schema(2, Notice, (TARGET, POSITION, INTENSITY)),
-    Schema(3, Bid, (TARGET, Scaled("cost", 0.0, 3276.7, 0.1))),
+    Schema(3, Bid, (TARGET, COST)),
     Schema(4, Award, (TARGET, POSITION, Repeated("members", robot_id("id"), 8))),
-    Schema(
-        5,
-        Share,
-        (
-            TARGET,
-            UInt("iteration", 8),
-            POSITION,
-            Scaled("fitness", -10.0, 645.35, 0.01),
-            UInt("trials", 4),
-        ),
-    ),
+    Schema(5, Share, (TARGET, ITERATION, POSITION, FITNESS, TRIALS)),
     Schema(6, Locked, (TARGET, POSITION, INTENSITY)),
 )

@@ -1,14 +1,40 @@
-"""The study's in-process channel: broadcast to every other robot, with delay and loss.
+"""The study's channels: what a run needs of one, and the simple in-process one.
 
-Ideal by default (delivered at the next step). Pure and seeded; the acoustic channel
-model replaces it where a scenario names a modem profile.
+``SimpleChannel`` broadcasts to every other robot with a delay and a loss rate, ideal by
+default (delivered at the next step). Pure and seeded; the acoustic channel model
+(``sim_bridge.acoustic.channel.AcousticChannel``) replaces it where a scenario names a
+modem profile. Both are a ``Channel``.
 """
 
 from __future__ import annotations
 
 import heapq
+from collections.abc import Mapping
+from typing import Protocol
 
 import numpy as np
+
+Vec3 = tuple[float, float, float]
+
+
+class Channel(Protocol):
+    """The broadcast channel among a run's robots, called with non-decreasing sim times."""
+
+    sent: int  # frames handed to send()
+    lost: int  # (frame, receiver) pairs not delivered
+    bytes_sent: dict[int, int]  # per sender
+
+    def set_positions(self, t: float, positions: Mapping[int, Vec3]) -> None:
+        """The robots' true positions from time t on (a channel with no geometry ignores them)."""
+        ...
+
+    def send(self, t: float, src: int, frame: bytes) -> None:
+        """Broadcast ``frame`` from robot ``src`` at time t."""
+        ...
+
+    def receive(self, t: float) -> dict[int, list[bytes]]:
+        """Frames delivered by time t, per receiver, in arrival order."""
+        ...
 
 
 class SimpleChannel:
@@ -25,6 +51,9 @@ class SimpleChannel:
         self.delivered = 0
         self.lost = 0
         self.bytes_sent: dict[int, int] = dict.fromkeys(self.ids, 0)
+
+    def set_positions(self, t: float, positions: Mapping[int, Vec3]) -> None:
+        """Nothing: delay and loss do not depend on where the robots are."""
 
     def send(self, t: float, src: int, frame: bytes) -> None:
         self.sent += 1

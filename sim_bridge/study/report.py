@@ -49,11 +49,6 @@ def method_block(runs: list[RunResult]) -> dict[str, object]:
     }
 
 
-def aggregate(results: Iterable[RunResult]) -> dict[str, dict[str, object]]:
-    """Every method's block, keyed by method name."""
-    return {m: method_block(rs) for m, rs in by_method(results).items()}
-
-
 def run_fitness(r: RunResult) -> float | None:
     """The best fitness a run's capture reached: the highest last best value over its
     alliances' fitness curves (None when no alliance searched)."""

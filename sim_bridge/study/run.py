@@ -25,7 +25,7 @@ from firmware_py.search import (
 from protocol.mission_key import default_key
 from protocol.scenario import Scenario, radius_for
 from sim_bridge.acoustic.channel import AcousticChannel
-from sim_bridge.study.channel import SimpleChannel
+from sim_bridge.study.channel import Channel, SimpleChannel
 from sim_bridge.study.kinematics import KinematicSwarm
 
 
@@ -59,9 +59,7 @@ class RunResult:
     lock_positions: list[list[float]] = field(default_factory=list)
 
 
-def make_channel(
-    sc: Scenario, ids: list[int], opts: RunOptions, seed: int
-) -> SimpleChannel | AcousticChannel:
+def make_channel(sc: Scenario, ids: list[int], opts: RunOptions, seed: int) -> Channel:
     """The scenario's modem when it names one (every frame through the acoustic channel
     model, with its faults), else the simple channel with the run's delay and loss."""
     if sc.acoustic is None:
@@ -98,7 +96,6 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
     ]
     swarm = KinematicSwarm(sc, np.array([r.position_m for r in sc.robots]))
     channel = make_channel(sc, ids, opts, seed)
-    acoustic = isinstance(channel, AcousticChannel)
     rng = np.random.default_rng([seed, 7])
     noise = sc.sensors.intensity
     sonar_max = sc.sensors.sonar.max_range_m
@@ -112,10 +109,7 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
     t = 0.0
     steps = int(np.ceil(sc.limits.max_time_s / opts.dt_s))
     for _ in range(steps + 1):
-        if acoustic:
-            channel.set_positions(
-                t, {r: tuple(p) for r, p in zip(ids, swarm.p.tolist(), strict=True)}
-            )
+        channel.set_positions(t, dict(zip(ids, map(tuple, swarm.p.tolist()), strict=True)))
         inbox = channel.receive(t)
         s = swarm.intensity() + noise.bias + rng.normal(0.0, noise.noise, len(ids))
         s = np.maximum(s, 0.0)

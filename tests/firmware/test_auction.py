@@ -24,9 +24,19 @@ PAPER_ROBOTS = {
 T1, T2 = (42.0, 53.0, 10.0), (73.0, 37.0, 50.0)
 
 
-def test_paper_a6_is_between_both_targets():
-    assert 41 <= math.dist(PAPER_ROBOTS[6], T1) <= 43.1
-    assert 41 <= math.dist(PAPER_ROBOTS[6], T2) <= 43.1
+def test_a_free_robot_bids_its_distance_in_every_open_auction():
+    # A1 and A3 notice T1 and T2 at once, where they are; A6 bids in both, about 1.8 m
+    # less for T2 (the paper's A6, between the two targets).
+    net = Net({1: T1, 3: T2, 6: PAPER_ROBOTS[6]})
+    net.step({1: 4.0, 3: 4.0})
+    net.run(1.0)
+    bids = {(m.target.owner, m.target.number): m.cost for _, src, m in net.of_type(Bid)}
+    assert {src for _, src, _ in net.of_type(Bid)} == {6}  # the auctioneers do not bid
+    assert bids == {
+        (1, 0): pytest.approx(math.dist(PAPER_ROBOTS[6], T1), abs=0.05),
+        (3, 0): pytest.approx(math.dist(PAPER_ROBOTS[6], T2), abs=0.05),
+    }
+    assert 1.5 < bids[(1, 0)] - bids[(3, 0)] < 2.0
 
 
 def test_a6_goes_where_the_whole_swarm_pays_least():
@@ -177,11 +187,11 @@ def test_late_bid_is_ignored():
     assert awards(net)[0][2].members == (1, 3, 4)
     assert held
     leader = net.brains[1]
-    before = dict(leader.bids.get((1, 0), {}))
+    before = dict(leader.alliances.bids.get((1, 0), {}))
     # the held bid arrives now, after the deadline
     from brains import KEY
 
     from protocol.acoustic import encode
 
     leader._receive(encode(held[0], KEY), net.t)
-    assert leader.bids.get((1, 0), {}) == before
+    assert leader.alliances.bids.get((1, 0), {}) == before

@@ -77,6 +77,28 @@ def test_roulette_frequencies_follow_eq12():
     assert np.all(np.abs(counts / n - expected) < 4 * np.sqrt(expected * (1 - expected) / n))
 
 
+@pytest.mark.parametrize("cls", [ImprovedABC, StandardABC])
+def test_onlookers_follow_a_source_chosen_by_eq12(cls):
+    # Robot 4 holds the worst source: an onlooker. The sources it may follow are 1's and
+    # 2's (I-ABC: the top half by fitness; ABC: the employed, the first half by id).
+    cap = make(cls, robot_id=4, abc_candidates=1, limit=10_000)
+    cap.start(np.array([50.0, 50.0, 50.0]), 0.5, 0.0)
+    for src, x, fit in ((1, 20.0, 9.0), (2, 80.0, 1.0), (3, 50.0, 0.8)):
+        cap.on_share(src, (x, 50.0, 50.0), fit, 0, 0.0)
+    n = 4000
+    xs = []
+    for _ in range(n):
+        xs.append(cap._propose(cap.own.position, 1.0)[0])
+        assert cap.role == "onlooker"
+    # Eq. 11 moves a candidate symmetrically about the source it follows, so the mean
+    # candidate is the roulette's mean source: near 1's (x = 20), not midway as a
+    # uniform choice would put it.
+    w = [9.0, 1.0] if cls is ImprovedABC else [karaboga_fit(9.0), karaboga_fit(1.0)]
+    expected = (20.0 * w[0] + 80.0 * w[1]) / sum(w)
+    assert abs(np.mean(xs) - expected) < 4 * np.std(xs) / math.sqrt(n)
+    assert expected < 35.0
+
+
 def test_roulette_with_non_positive_fitness_keeps_order_and_gives_everyone_a_chance():
     p = roulette.probabilities([-1.0, 0.0, 2.0])
     assert p[0] < p[1] < p[2]

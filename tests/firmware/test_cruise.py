@@ -32,7 +32,7 @@ def test_worse_moves_taken_at_exp_de_over_t(delta, temperature):
     p = math.exp(delta / temperature)
     assert acceptance_probability(delta, temperature) == pytest.approx(p)
     assert abs(taken / n - p) < 4 * math.sqrt(p * (1 - p) / n)  # within 4 sigma
-    assert p < 1  # the paper's exp(-dE/T) would be > 1 and accept every worse move
+    assert taken < n  # the paper's exp(-dE/T) would be > 1 and accept every worse move
 
 
 def test_temperature_schedule_cools_geometrically_to_its_floor():
@@ -46,8 +46,8 @@ def test_temperature_schedule_cools_geometrically_to_its_floor():
     assert s.temperature == 1.0
 
 
-def _walker(seed=0, cls=ImprovedRandomWalk):
-    prm = SearchParams()
+def _walker(seed=0, cls=ImprovedRandomWalk, **params):
+    prm = SearchParams(**params)
     know = Knowledge((100.0, 100.0, 100.0), 0.125)
     mem = VisitedCells((100.0, 100.0, 100.0), prm.memory_cell_m)
     return cls(know, mem, prm, np.random.default_rng(seed)), know, mem
@@ -84,13 +84,30 @@ def test_walk_keeps_clear_of_known_obstacles_as_it_cools():
     assert walk.rejected > 0  # near-hazard proposals were refused
 
 
+def test_the_walk_cools_by_t_decay_per_accepted_step_and_a_new_cruise_starts_hot():
+    walk, _, mem = _walker(seed=4, t0=2.0, t_decay=0.8, t_min=0.1)
+    p = np.array([50.0, 50.0, 50.0])
+    temps = [walk.schedule.temperature]
+    for _ in range(12):
+        accepted = walk.proposed - walk.rejected
+        q = walk.next_goal(p, 0.0, SignalHistory())
+        if walk.proposed - walk.rejected > accepted:  # an accepted step, not a fallback
+            temps.append(walk.schedule.temperature)
+        mem.add(q)
+        p = q
+    assert len(temps) > 8
+    assert temps == pytest.approx([max(0.1, 2.0 * 0.8**k) for k in range(len(temps))])
+    walk.reset()
+    assert walk.schedule.temperature == 2.0
+
+
 def test_levy_steps_are_heavy_tailed():
     walk, _, _ = _walker(seed=2, cls=LevyWalk)
     p = np.array([50.0, 50.0, 50.0])
     steps = [
         float(np.linalg.norm(walk.next_goal(p, 0.0, SignalHistory()) - p)) for _ in range(2000)
     ]
-    assert min(steps) >= SearchParams().step_min_m - 1e-9 or min(steps) > 0
+    assert min(steps) >= SearchParams().step_min_m - 1e-9  # from mid-box no wall cuts one short
     assert np.percentile(steps, 99) > 3 * np.median(steps)
 
 

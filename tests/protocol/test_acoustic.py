@@ -38,7 +38,16 @@ from protocol.acoustic import (
     quantisation_error,
 )
 from protocol.acoustic.fields import Enumerated, Flags, Group, Repeated, Scaled, UInt
-from protocol.acoustic.messages import HEADER_FIELDS, INTENSITY, POSITION
+from protocol.acoustic.messages import (
+    COST,
+    FITNESS,
+    HEADER_FIELDS,
+    INTENSITY,
+    ITERATION,
+    POSITION,
+    SEQ,
+    TRIALS,
+)
 from protocol.mission_key import default_key
 
 KEY = default_key()
@@ -210,6 +219,48 @@ def test_quantisation_error() -> None:
 def test_values_within_half_a_step_of_the_range_round_onto_it() -> None:
     msg = Status(1, 0, (-50.04, 1000.04, 500.04), Stage.IDLE, StatusFlag(0))
     assert decode(encode(msg, KEY), KEY).position == (-50.0, 1000.0, 500.0)
+
+
+# --- a sender's clamp: every value it gives becomes one the field carries -------------------
+
+
+@pytest.mark.parametrize(
+    ("spec", "low", "high"),
+    [(INTENSITY, 0.0, 655.35), (COST, 0.0, 3276.7), (FITNESS, -10.0, 645.35)],
+)
+def test_scaled_clamp_moves_out_of_range_values_to_the_ends(spec, low, high) -> None:
+    assert spec.clamp(low - 1.0) == low
+    assert spec.clamp(-math.inf) == low
+    assert spec.clamp(high + 0.001) == high
+    assert spec.clamp(1e9) == high
+    for v in (low, high, (low + high) / 2, np.float64(low + 0.01)):
+        assert spec.clamp(v) == v  # in range: unchanged
+        assert type(spec.clamp(v)) is float
+
+
+def test_uint_clamp_saturates_and_wrap_counts_round() -> None:
+    assert [TRIALS.clamp(v) for v in (-3, 0, 7, 15, 16, 99)] == [0, 0, 7, 15, 15, 15]
+    assert [ITERATION.clamp(v) for v in (255, 256)] == [255, 255]
+    assert [SEQ.wrap(v) for v in (0, 254, 255, 256, 257, 512)] == [0, 254, 255, 0, 1, 0]
+    ids = UInt("id", 8, 1, 254)
+    assert [ids.clamp(v) for v in (0, 1, 254, 255)] == [1, 1, 254, 254]
+    assert [ids.wrap(v) for v in (1, 254, 255, 256)] == [1, 254, 1, 2]
+
+
+def test_position_clamp_is_each_axis_clamped() -> None:
+    assert POSITION.clamp(np.array([-60.0, 1200.0, 600.0])) == (-50.0, 1000.0, 500.0)
+    assert POSITION.clamp(np.array([0.0, 10.0, -20.0])) == (0.0, 10.0, -10.0)
+    assert POSITION.clamp(P) == P
+
+
+@given(st.floats(-1e6, 1e6), st.floats(-1e6, 1e6), st.integers(-(10**6), 10**6))
+def test_clamped_values_always_encode(x, f, n) -> None:
+    pos = POSITION.clamp((x, -x, x))
+    msg = Share(1, SEQ.wrap(n), T, ITERATION.wrap(n), pos, FITNESS.clamp(f), TRIALS.clamp(n))
+    got = decode(encode(msg, KEY), KEY)
+    assert got.position == pytest.approx(pos, abs=0.05)
+    assert got.fitness == pytest.approx(msg.fitness, abs=0.005)
+    assert got.trials == msg.trials
 
 
 # --- encode refuses what the wire cannot carry ---------------------------------------------

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import msgspec
 import numpy as np
 import pytest
 from helpers import SCENARIOS
 
-from protocol.scenario import load_scenario, parse_scenario
+from protocol.scenario import Acoustic, load_scenario, parse_scenario
+from sim_bridge.acoustic.channel import AcousticChannel
 from sim_bridge.study.channel import SimpleChannel
 from sim_bridge.study.kinematics import KinematicSwarm
+from sim_bridge.study.run import RunOptions, make_channel
 
 PAPER_TEXT = (SCENARIOS / "paper.toml").read_text()
 WITH_OBSTACLE = PAPER_TEXT + "\n[[obstacles]]\ncenter_m = [60.0, 80.0, 10.0]\nradius_m = 5.0\n"
@@ -110,3 +113,25 @@ def test_channel_delay_and_loss():
         lossy.send(0.0, 1, b"y")
     assert abs(lossy.lost / 5000 - 0.3) < 0.03
     assert lossy.lost + len(lossy.receive(0.0)[2]) == 5000
+
+
+def test_either_channel_takes_the_runs_calls_and_accounts_for_every_copy():
+    sc = parse_scenario(PAPER_TEXT)
+    ids = [r.id for r in sc.robots]
+    modem = msgspec.structs.replace(sc, acoustic=Acoustic(profile="micromodem-rate0"))
+    simple = make_channel(sc, ids, RunOptions(delay_s=1.0), seed=0)
+    acoustic = make_channel(modem, ids, RunOptions(), seed=0)
+    assert isinstance(simple, SimpleChannel) and isinstance(acoustic, AcousticChannel)
+    positions = {r.id: r.position_m for r in sc.robots}
+    for ch in (simple, acoustic):
+        got: dict[int, list[bytes]] = {}
+        ch.set_positions(0.0, positions)
+        ch.send(0.0, 1, b"abcdefgh")
+        for t in np.arange(0.5, 30.0, 0.5):
+            ch.set_positions(float(t), positions)
+            for dst, frames in ch.receive(float(t)).items():
+                got.setdefault(dst, []).extend(frames)
+        assert ch.sent == 1 and ch.bytes_sent[1] == 8
+        assert 1 not in got and all(frames == [b"abcdefgh"] for frames in got.values())
+        assert len(got) + ch.lost == len(ids) - 1  # one outcome per other robot
+    assert simple.lost == 0  # ideal but for its delay

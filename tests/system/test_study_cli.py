@@ -56,7 +56,7 @@ def test_results_json_has_every_key_with_sane_values(out):
     for b in doc["methods"].values():
         assert set(b) == BLOCK_KEYS
         assert b["runs"] == 2
-        assert 0.0 <= b["success_rate"] <= 1.0
+        assert b["success_rate"] == 1.0  # both methods lock both paper targets on these seeds
         t = b["time_to_all_locked_s"]
         assert 0.0 < t["median"] <= t["p90"] <= 3600.0
         for key in ("capture_iterations", "path_length_m", "bytes_sent_per_robot", "evaluations"):
