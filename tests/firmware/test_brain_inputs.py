@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import msgspec
 import numpy as np
 import pytest
 from helpers import SCENARIOS
@@ -70,3 +71,22 @@ def test_one_whole_paper_run_locks_both_targets(method):
 def test_study_run_is_reproducible_by_seed():
     a, b = run_one(PAPER, "iabc", seed=11), run_one(PAPER, "iabc", seed=11)
     assert a.locked_at_s == b.locked_at_s and a.path_length_m == b.path_length_m
+
+
+def test_the_study_gives_every_brain_the_scenarios_search_settings(monkeypatch):
+    tuned = msgspec.structs.replace(
+        PAPER,
+        search=msgspec.structs.replace(PAPER.search, alliance_size=2, bid_window_s=4.0),
+        limits=msgspec.structs.replace(PAPER.limits, max_time_s=5.0),
+    )
+    configs: list[BrainConfig] = []
+    original = Brain.__init__
+
+    def recording_init(self, config, *args, **kwargs):
+        configs.append(config)
+        original(self, config, *args, **kwargs)
+
+    monkeypatch.setattr(Brain, "__init__", recording_init)
+    run_one(tuned, "iabc", seed=0)
+    assert len(configs) == len(PAPER.robots)
+    assert all(c.params is tuned.search for c in configs)

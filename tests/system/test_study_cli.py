@@ -61,8 +61,8 @@ def test_results_json_has_every_key_with_sane_values(out):
         assert 0.0 < t["median"] <= t["p90"] <= 3600.0
         for key in ("capture_iterations", "path_length_m", "bytes_sent_per_robot", "evaluations"):
             assert b[key]["median"] > 0, key
-        assert b["collisions"]["median"] >= 0
-        assert b["collisions"]["total"] >= 0
+        c = b["collisions"]
+        assert isinstance(c["total"], int) and 0 <= c["median"] <= c["total"]
         assert b["compute_s_per_run"] > 0
 
 
