@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: mission test test-slow test-faults lint bench study
+.PHONY: mission test test-slow test-faults lint bench mutation study
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -28,6 +28,23 @@ test-faults: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m bench
+
+# Mutation testing ([tool.mutmut] in pyproject.toml) with one worker, as the machine is
+# shared; it resumes where it stopped. A subset: make mutation MUTANTS='protocol.thrusters*'.
+# Prints per module: killed (a timeout counts) / mutants run against tests, the kill rate,
+# and the mutants no test reached (code that runs at import time, such as the acoustic
+# codec's field packers, is never seen to be reached: mutmut cannot judge it).
+MUTANTS ?=
+mutation: $(STAMP)
+	$(VENV)/bin/mutmut run --max-children 1 $(MUTANTS)
+	@$(VENV)/bin/mutmut results --all true | awk -F': ' ' \
+		function row(m, k, n, u) { return sprintf("%-34s %5d / %-5d %5.1f%%   no test: %d", \
+			m, k, n, n ? 100 * k / n : 0, u) } \
+		$$2 != "not checked" { m = $$1; sub(/^ +/, "", m); sub(/\.x[_ǁ].*/, "", m); seen[m] = 1; \
+			if ($$2 == "no tests") { u[m]++; U++ } else { n[m]++; N++ } \
+			if ($$2 == "killed" || $$2 == "timeout") { k[m]++; K++ } } \
+		END { for (m in seen) print row(m, k[m], n[m], u[m]) | "sort"; close("sort"); \
+			print row("kill rate", K, N, U) }'
 
 mission: $(STAMP)
 	$(VENV)/bin/asr-swarm mission --scenario scenarios/paper.toml --out out/mission

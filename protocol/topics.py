@@ -4,16 +4,22 @@ In the manner of PX4's uORB topics, each topic is a named, documented contract. 
 live under one prefix; per-robot keys carry the robot id. ``Topic.encode`` and
 ``Topic.decode`` are the only way messages go on and off the mesh, and ``decode``
 raises MessageError (never anything else) for bytes that are not a valid message.
+``Topic.subscribe`` is the one way to read a topic: it counts what does not decode.
 """
 
 from __future__ import annotations
 
+from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Generic, TypeVar
+from typing import TYPE_CHECKING, Generic, TypeVar
 
 import msgspec
 
 from protocol import messages as m
+
+if TYPE_CHECKING:  # only the caller's session is used here: the wire format needs no Zenoh
+    import zenoh
 
 PREFIX = "asr"
 
@@ -68,6 +74,32 @@ class Topic(Generic[M]):
             return self._decoder.decode(data)
         except (msgspec.DecodeError, msgspec.ValidationError) as exc:
             raise MessageError(self.name, str(exc)) from None
+
+    def subscribe(
+        self,
+        session: zenoh.Session,
+        sink: Callable[[M], object],
+        *,
+        robot_id: int | None = None,
+        rejected: Counter[str] | None = None,
+    ) -> zenoh.Subscriber:
+        """Hand every message on this topic to ``sink``, on Zenoh's callback thread.
+
+        ``robot_id`` picks one robot's key; without it, every robot's (``wildcard()``).
+        Bytes that do not decode, and messages the sink refuses by raising MessageError,
+        are dropped and counted in ``rejected[self.name]`` (if given): raised on Zenoh's
+        thread they would only be logged there. Returns the subscriber, to undeclare.
+        """
+        key = self.wildcard() if robot_id is None else self.key(robot_id)
+
+        def take(sample: zenoh.Sample) -> None:
+            try:
+                sink(self.decode(sample.payload.to_bytes()))
+            except MessageError:
+                if rejected is not None:
+                    rejected[self.name] += 1
+
+        return session.declare_subscriber(key, take)
 
 
 _ENCODER = msgspec.msgpack.Encoder()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import queue
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from typing import Any
 
 import zenoh
@@ -32,15 +33,18 @@ class Mesh:
         self.rejected: Counter[str] = Counter()
         self.modem_frames = 0  # acoustic frames handed to the modem so far
         self.rx_through = -1.0  # lockstep: the emulator has delivered everything up to here
-        subs = [(t, t.key(robot_id), self.sensors.append) for t in SENSOR_TOPICS]
-        subs += [
-            (T.CLOCK, T.CLOCK.key(), lambda c: self.ticks.put((time.monotonic(), c))),
-            (T.ACOUSTIC_RX, T.ACOUSTIC_RX.key(robot_id), self._on_rx),
+        subs: list[tuple[T.Topic, Callable[[Any], object]]] = [
+            (t, self.sensors.append) for t in SENSOR_TOPICS
         ]
-        assert all(t in T.AGENT_READABLE for t, _, _ in subs)
+        subs += [
+            (T.CLOCK, lambda c: self.ticks.put((time.monotonic(), c))),
+            (T.ACOUSTIC_RX, self._on_rx),
+        ]
+        assert all(t in T.AGENT_READABLE for t, _ in subs)
+        # robot_id on the clock too: a topic that is not per-robot ignores it
         self._subs = [
-            session.declare_subscriber(key, self._callback(topic, sink))
-            for topic, key, sink in subs
+            t.subscribe(session, sink, robot_id=robot_id, rejected=self.rejected)
+            for t, sink in subs
         ]
 
         # block rather than drop under congestion: a lost ack holds the lockstep up until the
@@ -52,15 +56,6 @@ class Mesh:
         self._tx = pub(T.ACOUSTIC_TX.key(robot_id))
         self._ack = pub(T.CLOCK_ACK.key(robot_id))
         self._status = pub(T.AGENT_STATUS.key(robot_id))
-
-    def _callback(self, topic: T.Topic, sink: Any) -> Any:
-        def take(sample: Any) -> None:
-            try:
-                sink(topic.decode(sample.payload.to_bytes()))
-            except T.MessageError:
-                self.rejected[topic.name] += 1
-
-        return take
 
     def _on_rx(self, msg: m.AcousticRx) -> None:
         if msg.frame:

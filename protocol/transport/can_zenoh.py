@@ -23,7 +23,7 @@ import os
 import random
 import threading
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Sequence
 from typing import Any
 
@@ -31,7 +31,7 @@ import can
 import zenoh
 
 from protocol.messages import CanFrame
-from protocol.topics import CAN
+from protocol.topics import CAN, MessageError
 from protocol.transport.zenoh_config import make_config
 
 Endpoints = Sequence[str] | str | None
@@ -84,7 +84,7 @@ class ZenohBus(can.BusABC):
     ) -> None:
         self.channel = _robot_id(channel)
         self.receive_own_messages = receive_own_messages
-        self.rejected = 0
+        self._rejected: Counter[str] = Counter()
         self.lost = 0
         self.reordered = 0
         self.overflow = 0
@@ -117,7 +117,9 @@ class ZenohBus(can.BusABC):
                 reliability=zenoh.Reliability.RELIABLE,
                 priority=zenoh.Priority.INTERACTIVE_HIGH,  # control traffic before bulk data
             )
-            self._sub = session.declare_subscriber(key, self._on_sample)
+            self._sub = CAN.subscribe(
+                session, self._on_frame, robot_id=self.channel, rejected=self._rejected
+            )
         except Exception:
             if self._owns_session:
                 session.close()
@@ -143,13 +145,17 @@ class ZenohBus(can.BusABC):
             )
             self._pub.put(CAN.encode(frame))
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        # Runs on a Zenoh thread: a bad payload is counted and dropped, never raised.
+    @property
+    def rejected(self) -> int:
+        """Payloads that are not a valid frame: not a CanFrame, or refused by can.Message."""
+        return self._rejected[CAN.name]
+
+    def _on_frame(self, f: CanFrame) -> None:
+        # Runs on a Zenoh thread; ``CAN.subscribe`` counts a MessageError and drops it.
+        own = f.sender == self._sender
+        if own and not self.receive_own_messages:
+            return
         try:
-            f = CAN.decode(sample.payload.to_bytes())
-            own = f.sender == self._sender
-            if own and not self.receive_own_messages:
-                return
             msg = can.Message(
                 timestamp=f.timestamp,
                 arbitration_id=f.arbitration_id,
@@ -163,10 +169,8 @@ class ZenohBus(can.BusABC):
                 is_rx=not own,
                 check=True,
             )
-        except ValueError:  # MessageError, or can.Message's own checks
-            with self._cond:
-                self.rejected += 1
-            return
+        except ValueError as exc:  # can.Message's own checks: a well-formed but invalid frame
+            raise MessageError(CAN.name, str(exc)) from None
         with self._cond:
             last = self._last_seq.get(f.sender)
             if last is None or f.seq > last:

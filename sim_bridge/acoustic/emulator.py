@@ -23,6 +23,7 @@ import queue
 import threading
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -56,27 +57,19 @@ class AcousticEmulator:
         self.clock = TickClock()
         self.t = 0.0
         self.lateness: deque[float] = deque(maxlen=100_000)  # sim seconds, per delivery
-        sub = session.declare_subscriber
-        self._subs = [
-            sub(T.ACOUSTIC_TX.wildcard(), self._handler(T.ACOUSTIC_TX, self._on_tx)),
-            sub(T.TRUTH.wildcard(), self._handler(T.TRUTH, self._on_truth)),
-            sub(T.CLOCK.key(), self._handler(T.CLOCK, self._ticks.put)),
-            sub(T.CLOCK_ACK.wildcard(), self._handler(T.CLOCK_ACK, self._on_ack)),
-            sub(T.FAULTS.key(), self._handler(T.FAULTS, self._faults.append)),
+        self.rejected: Counter[str] = Counter()  # by topic: mesh input that did not decode
+        subs: list[tuple[T.Topic, Callable[[Any], object]]] = [
+            (T.ACOUSTIC_TX, self._on_tx),
+            (T.TRUTH, self._on_truth),
+            (T.CLOCK, self._ticks.put),
+            (T.CLOCK_ACK, self._on_ack),
+            (T.FAULTS, self._faults.append),
         ]
+        self._subs = [t.subscribe(session, sink, rejected=self.rejected) for t, sink in subs]
         self._rx = {i: session.declare_publisher(T.ACOUSTIC_RX.key(i)) for i in self.ids}
         self._stats = session.declare_publisher(T.ACOUSTIC_STATS.key())
 
     # ---------------------------------------------------------------- mesh input
-    def _handler(self, topic: T.Topic, sink: Any) -> Any:
-        def take(sample: Any) -> None:
-            try:
-                sink(topic.decode(sample.payload.to_bytes()))
-            except T.MessageError:
-                self.counters[f"rejected_{topic.name}"] += 1
-
-        return take
-
     def _on_tx(self, msg: m.AcousticTx) -> None:
         if msg.src not in self.tx_seen:
             self.counters["tx_unknown_robot"] += 1
@@ -195,7 +188,8 @@ class AcousticEmulator:
             f"median {late['median']:.2f} ms, p99 {late['p99']:.2f} ms, max {late['max']:.2f} ms"
         ]
         lines += [f"  {k:<15} {v}" for k, v in sorted(totals.items())]
-        lines += [f"  {k:<15} {v}" for k, v in sorted(self.counters.items())]
+        counters = {**self.counters, **{f"rejected_{k}": n for k, n in self.rejected.items()}}
+        lines += [f"  {k:<15} {v}" for k, v in sorted(counters.items())]
         return "\n".join(lines)
 
     def close(self) -> None:

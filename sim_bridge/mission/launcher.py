@@ -11,7 +11,6 @@ report is built by ``mission_report``.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import signal
 import socket
@@ -46,23 +45,15 @@ class MissionError(RuntimeError):
 
 
 def _subscribe(session: Any, watch: Watch) -> list[Any]:
-    def sink(topic: T.Topic, fn: Callable[[Any], None]) -> Callable[[Any], None]:
-        def take(sample: Any) -> None:
-            # a bad frame is not ours to count: the processes count their own rejects
-            with contextlib.suppress(T.MessageError):
-                fn(topic.decode(sample.payload.to_bytes()))
-
-        return take
-
-    subs = [
-        (T.CLOCK.key(), sink(T.CLOCK, watch.on_clock)),
-        (T.TRUTH.wildcard(), sink(T.TRUTH, watch.on_truth)),
-        (T.AGENT_STATUS.wildcard(), sink(T.AGENT_STATUS, watch.on_status)),
-        (T.ACOUSTIC_TX.wildcard(), sink(T.ACOUSTIC_TX, watch.on_tx)),
-        (T.ACOUSTIC_STATS.key(), sink(T.ACOUSTIC_STATS, watch.on_acoustic)),
-        (T.SIM_STATS.key(), sink(T.SIM_STATS, watch.on_sim)),
+    # a bad message is not ours to count (no ``rejected``): the processes count their own
+    return [
+        T.CLOCK.subscribe(session, watch.on_clock),
+        T.TRUTH.subscribe(session, watch.on_truth),
+        T.AGENT_STATUS.subscribe(session, watch.on_status),
+        T.ACOUSTIC_TX.subscribe(session, watch.on_tx),
+        T.ACOUSTIC_STATS.subscribe(session, watch.on_acoustic),
+        T.SIM_STATS.subscribe(session, watch.on_sim),
     ]
-    return [session.declare_subscriber(k, f) for k, f in subs]
 
 
 class Mission:

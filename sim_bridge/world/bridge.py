@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections import deque
+from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -69,7 +69,7 @@ class SimBridge:
         self.barrier = Barrier(opts.ack_timeout_s, expected=expected)
         self.can_received = dict.fromkeys(self.ids, 0)
         self.can_dropped = dict.fromkeys(self.ids, 0)
-        self.rejected = 0
+        self.rejected: Counter[str] = Counter()  # by topic; reported as one mesh_rejected
         self._acks: deque[m.ClockAck] = deque()
         self._faults: deque[m.FaultCommand] = deque()
         self._can_loss: dict[int, tuple[float, float]] = {}  # robot -> (rate, until)
@@ -83,19 +83,12 @@ class SimBridge:
         }
         self._clock_pub = pub(T.CLOCK.key())
         self._stats_pub = pub(T.SIM_STATS.key())
-        sub = session.declare_subscriber
         self._subs = [
-            sub(T.CLOCK_ACK.wildcard(), lambda s: self._take(T.CLOCK_ACK, s, self._acks)),
-            sub(T.FAULTS.key(), lambda s: self._take(T.FAULTS, s, self._faults)),
+            T.CLOCK_ACK.subscribe(session, self._acks.append, rejected=self.rejected),
+            T.FAULTS.subscribe(session, self._faults.append, rejected=self.rejected),
         ]
 
     # ----------------------------------------------------------------- mesh input
-    def _take(self, topic: T.Topic, sample: Any, into: deque) -> None:
-        try:
-            into.append(topic.decode(sample.payload.to_bytes()))
-        except T.MessageError:
-            self.rejected += 1  # a bad frame off the mesh is counted, never raised
-
     def _drain_acks(self) -> None:
         while self._acks:
             a = self._acks.popleft()
@@ -233,7 +226,7 @@ class SimBridge:
             int(ph.collision_count.sum()),
             sum(self.can_received.values()),
             sum(sum(e.bad.values()) for e in self.escs.values()),
-            self.rejected,
+            self.rejected.total(),
         )
         self._publish_stats()
 
@@ -251,7 +244,9 @@ class SimBridge:
             counters["collisions"] = int(self.physics.collision_count[i])
             robots[str(rid)] = counters
         dropped = [rid for rid, _ in self.barrier.dropped]
-        return m.SimStats(self.t, self.tick, real_time_factor, robots, self.rejected, dropped)
+        return m.SimStats(
+            self.t, self.tick, real_time_factor, robots, self.rejected.total(), dropped
+        )
 
     def close(self) -> None:
         for s in self._subs:

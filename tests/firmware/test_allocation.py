@@ -218,5 +218,14 @@ def test_setpoints_clip_into_the_dbc_ranges():
     wild = JetCommand(np.array([12.0, 0.5, 0.0, 1.0]), np.array([math.pi + 1e-9, -4.0, 0.0, 1.0]),
                       np.array([-2.0, 0.0, math.pi / 2 + 1e-9, 0.0]), False,
                       np.zeros(3), np.zeros(3))  # fmt: skip
-    for rec in setpoints(wild, 3, True):
-        encode(rec)
+    records = setpoints(wild, 19, True)
+    # (thrust N, yaw deg, pitch deg) per jet: each value out of range lands on the range's end
+    assert [(r.thrust_n, r.yaw_deg, r.pitch_deg) for r in records] == [
+        (10.0, 180.0, -90.0),  # 12 N; pi + 1e-9 rad; -2 rad = -115 deg
+        (0.5, -180.0, 0.0),  # -4 rad = -229 deg
+        (0.0, 0.0, 90.0),  # pi / 2 + 1e-9 rad
+        (1.0, math.degrees(1.0), 0.0),  # in range: unchanged
+    ]
+    assert all(r.counter == 19 % 16 and r.enable for r in records)
+    for rec in records[:3]:  # the ends of the DBC's ranges: encoded, and exact there
+        assert decode(encode(rec)) == rec

@@ -170,8 +170,11 @@ def test_encode_out_of_range_names_the_signal(record, signal):
 
 
 def test_encode_bad_thruster_index():
-    with pytest.raises(ValueError, match="thruster"):
+    # the message protocol/README.md documents
+    with pytest.raises(ValueError, match=r"^thruster must be 0\.\.3, got 4$"):
         encode(ThrusterSetpoint(NUM_THRUSTERS, 1, 0, 0, 0, True))
+    with pytest.raises(TypeError, match="not a thruster-bus record: int"):
+        encode(3)
 
 
 def test_candump_log_decodes_with_cantools_cli(tmp_path):
@@ -247,6 +250,8 @@ def test_decode_rejects_with_reason(msg, reason):
         decode(msg)
     assert info.value.reason == reason
     assert isinstance(info.value, ValueError)
+    reason_given, _, detail = str(info.value).partition(": ")
+    assert reason_given == reason and detail not in ("", "None")  # and a detail: what was wrong
 
 
 def test_random_frames_raise_only_can_frame_error():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import random
 import time
+from collections import Counter
 
 import msgspec
 import pytest
@@ -28,7 +29,11 @@ SAMPLES: dict[type, msgspec.Struct] = {
     m.AcousticStats: m.AcousticStats(9.0, [m.LinkCounts(1, 2, {"delivered": 3, "collision": 1})]),
     m.CanFrame: m.CanFrame(99, 1, 0.5, 0x110, False, False, False, False, 8, bytes(8)),
     m.AgentStatus: m.AgentStatus(
-        2.0, 1, 1, {"fast": m.LoopFigures(50.0, 100, 0.1, 0.9, 1.2, 0, 0)}, {"rx": 3}
+        2.0,
+        1,
+        1,
+        {"fast": m.LoopFigures(50.0, 100, 0.1, 0.9, 1.2, 0, 0)},
+        m.AgentCounters(can=m.CanCounts(sent=3), modem=m.ModemCounts(rejects={"auth": 2})),
     ),
     m.SimStats: m.SimStats(3.0, 150, 2.5, {"1": {"can_received": 10}}, 0, [2]),
     m.FaultCommand: m.FaultCommand(KillAgent(at_s=3.0, robot=2)),
@@ -67,8 +72,17 @@ def test_agents_may_not_read_truth():
 
 
 def test_wrong_type_refused_on_encode():
-    with pytest.raises(TypeError):
+    with pytest.raises(TypeError, match="topic imu carries Imu, not"):
         T.IMU.encode(SAMPLES[m.Depth])
+
+
+def test_errors_name_the_topic_and_the_problem():
+    with pytest.raises(T.MessageError) as err:
+        T.DEPTH.decode(b"\x92\xc3\xc3")  # [true, true]: an array, but not of floats
+    assert err.value.topic == "depth" and "float" in err.value.problem
+    assert str(err.value) == f"depth: {err.value.problem}"
+    with pytest.raises(ValueError, match="no robot id in key 'asr/clock'"):
+        T.robot_id_from_key("asr/clock")
 
 
 @pytest.mark.parametrize("topic", T.TOPICS, ids=lambda t: t.name)
@@ -126,6 +140,50 @@ def test_two_sessions_exchange_a_typed_message_on_loopback():
             pub.put(T.INTENSITY.encode(m.Intensity(1.0, 4.2)))
             time.sleep(0.05)
         assert got and got[0] == m.Intensity(1.0, 4.2)
+    finally:
+        peer.close()
+        hub.close()
+
+
+def test_subscribe_delivers_good_messages_and_counts_bad_bytes_on_loopback():
+    import zenoh
+
+    def keep(msg: m.Depth) -> None:  # a sink refuses a message the way decode does
+        if msg.depth_m < 0:
+            raise T.MessageError("depth", "above the surface")
+        got.append(msg)
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    hub = zenoh.open(make_config(connect=[], listen=[ep]))
+    peer = zenoh.open(make_config(connect=[ep]))
+    try:
+        got: list[m.Depth] = []
+        every: list[m.Depth] = []
+        rejected: Counter[str] = Counter()
+        subs = [
+            T.DEPTH.subscribe(peer, keep, robot_id=2, rejected=rejected),
+            T.DEPTH.subscribe(peer, every.append),  # every robot, nothing counted
+        ]
+        pub, other = hub.declare_publisher(T.DEPTH.key(2)), hub.declare_publisher(T.DEPTH.key(3))
+        good, last = m.Depth(1.0, 10.5), m.Depth(9.0, 1.0)
+        deadline = time.monotonic() + 10
+        while not got and time.monotonic() < deadline:  # until the route is up
+            pub.put(T.DEPTH.encode(good))
+            time.sleep(0.05)
+        assert got and got[0] == good
+        garbage = [b"", b"\xc1", T.DEPTH.encode(good)[:-1], T.IMU.encode(SAMPLES[m.Imu])]
+        for data in [*garbage, T.DEPTH.encode(m.Depth(1.5, -1.0))]:
+            pub.put(data)
+        other.put(T.DEPTH.encode(m.Depth(2.0, 3.0)))  # robot 3's key
+        pub.put(T.DEPTH.encode(last))  # after the garbage: the callbacks survived it
+        while last not in got or last not in every:
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        assert rejected == Counter({"depth": len(garbage) + 1})
+        assert {d.t for d in got} == {1.0, 9.0}
+        assert {d.t for d in every} == {1.0, 1.5, 2.0, 9.0}
+        for sub in subs:
+            sub.undeclare()
     finally:
         peer.close()
         hub.close()

@@ -1,0 +1,113 @@
+"""Golden MessagePack bytes for the Zenoh messages, built by hand from protocol/README.md
+("Zenoh key space", "Encoding"): each message an array of its fields in declaration
+order, floats as float 64, ints in the smallest form, ``bytes`` as bin, ``FaultCommand``'s
+fault as a map with its ``kind`` tag. AgentStatus and LoopFigures are left out while
+their counters are being reworked."""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+
+from protocol import messages as m
+from protocol import topics as T
+from protocol.scenario import KillAgent
+
+TOPIC_OF = {t.type: t for t in T.TOPICS}
+
+
+def f(x: float) -> bytes:
+    """float 64: 0xcb, then the IEEE double big-endian."""
+    return b"\xcb" + struct.pack(">d", x)
+
+
+def floats(*xs: float) -> bytes:
+    return b"".join(f(x) for x in xs)
+
+
+# (message, its bytes); 0x9n is an array of n, 0xan a string of n, 0x8n a map of n
+GOLDEN = [
+    (
+        m.Imu(1.0, (0.5, 0.25, 9.75), (0.0, -0.5, 2.0), (0.0, 0.0, 1.5)),
+        b"\x94"
+        + f(1.0)
+        + (b"\x93" + floats(0.5, 0.25, 9.75))
+        + (b"\x93" + floats(0.0, -0.5, 2.0))
+        + (b"\x93" + floats(0.0, 0.0, 1.5)),
+    ),
+    # one spelt out: 1.0 is 0x3ff0000000000000, 10.5 is 1.3125 * 2**3, 0x4025000000000000
+    (m.Depth(1.0, 10.5), bytes.fromhex("92 cb3ff0000000000000 cb4025000000000000")),
+    (m.Intensity(2.0, 3.5), b"\x92" + floats(2.0, 3.5)),
+    (
+        m.Sonar(1.0, (10.0, 3.0, 10.0, 10.0, 2.5, 10.0), 10.0),
+        b"\x93" + f(1.0) + b"\x96" + floats(10.0, 3.0, 10.0, 10.0, 2.5, 10.0) + f(10.0),
+    ),
+    (
+        m.Fix(5.0, 4.75, (10.0, 20.0, 30.0), 0.5),
+        b"\x94" + floats(5.0, 4.75) + b"\x93" + floats(10.0, 20.0, 30.0) + f(0.5),
+    ),
+    (
+        m.Truth(1.0, 3, (1.0, 2.0, 3.0), (0.5, 0.0, 0.0), (0.0, 0.0, 0.25), 7),
+        b"\x96"
+        + f(1.0)
+        + b"\x03"
+        + (b"\x93" + floats(1.0, 2.0, 3.0))
+        + (b"\x93" + floats(0.5, 0.0, 0.0))
+        + (b"\x93" + floats(0.0, 0.0, 0.25))
+        + b"\x07",
+    ),
+    (
+        m.Clock(7, 0.14, 0.02, "lockstep", 1.0),
+        b"\x95\x07" + floats(0.14, 0.02) + b"\xa8lockstep" + f(1.0),
+    ),
+    # 300 as uint 16 (0xcd), 70000 as uint 32 (0xce)
+    (m.ClockAck(3, 300, 70000, 5), b"\x94\x03\xcd\x01\x2c\xce\x00\x01\x11\x70\x05"),
+    (m.ClockAck(3, 7), b"\x94\x03\x07\x00\x00"),  # defaults are sent too
+    (
+        m.AcousticTx(1.5, 3, b"\x01\x02", 2, 30.0),
+        b"\x95" + f(1.5) + b"\x03" + b"\xc4\x02\x01\x02" + b"\x02" + f(30.0),  # bin 8: 0xc4
+    ),
+    (m.AcousticRx(1.25, 4, b"\xff", -3.5), b"\x94" + f(1.25) + b"\x04\xc4\x01\xff" + f(-3.5)),
+    (
+        m.AcousticStats(9.0, [m.LinkCounts(1, 2, {"delivered": 3, "collision": 1})]),
+        b"\x92" + f(9.0) + b"\x91" + b"\x93\x01\x02\x82\xa9delivered\x03\xa9collision\x01",
+    ),
+    (
+        m.CanFrame(0x4000000000000005, 1, 0.5, 0x110, True, False, False, False, 8, bytes(8)),
+        # sender as uint 64 (0xcf); true 0xc3, false 0xc2
+        b"\x9a\xcf\x40\x00\x00\x00\x00\x00\x00\x05\x01"
+        + f(0.5)
+        + b"\xcd\x01\x10\xc3\xc2\xc2\xc2\x08\xc4\x08"
+        + bytes(8),
+    ),
+    (
+        m.SimStats(3.0, 150, 2.5, {"1": {"can_received": 10}}, 4, [2]),
+        b"\x96" + f(3.0) + b"\xcc\x96" + f(2.5) + b"\x81\xa11\x81\xaccan_received\x0a\x04\x91\x02",
+    ),
+    (
+        m.FaultCommand(KillAgent(at_s=3.0, robot=2)),
+        b"\x91\x83\xa4kind\xaakill_agent\xa4at_s" + f(3.0) + b"\xa5robot\x02",
+    ),
+]
+IDS = [type(msg).__name__ for msg, _ in GOLDEN]
+
+
+def test_every_message_type_but_agent_status_has_golden_bytes():
+    assert {type(msg) for msg, _ in GOLDEN} == set(m.MESSAGE_TYPES) - {m.AgentStatus}
+
+
+@pytest.mark.parametrize(("msg", "data"), GOLDEN, ids=IDS)
+def test_encode_gives_the_documented_bytes(msg, data):
+    assert TOPIC_OF[type(msg)].encode(msg) == data
+
+
+@pytest.mark.parametrize(("msg", "data"), GOLDEN, ids=IDS)
+def test_decode_reads_the_documented_bytes(msg, data):
+    assert TOPIC_OF[type(msg)].decode(data) == msg
+
+
+def test_fields_evolve_at_the_end():
+    # an older writer's shorter array takes the defaults; a newer one's extra field is skipped
+    assert T.CLOCK_ACK.decode(b"\x92\x03\x07") == m.ClockAck(3, 7)
+    assert T.DEPTH.decode(b"\x93" + floats(1.0, 10.5) + b"\xa3new") == m.Depth(1.0, 10.5)
