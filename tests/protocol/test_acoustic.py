@@ -15,7 +15,7 @@ from binascii import crc_hqx
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from protocol.acoustic import (
@@ -254,12 +254,15 @@ def test_position_clamp_is_each_axis_clamped() -> None:
 
 
 @given(st.floats(-1e6, 1e6), st.floats(-1e6, 1e6), st.integers(-(10**6), 10**6))
+@example(0.05, 0.125, 0)  # both on a half step: the float error of rounding
 def test_clamped_values_always_encode(x, f, n) -> None:
     pos = POSITION.clamp((x, -x, x))
     msg = Share(1, SEQ.wrap(n), T, ITERATION.wrap(n), pos, FITNESS.clamp(f), TRIALS.clamp(n))
     got = decode(encode(msg, KEY), KEY)
-    assert got.position == pytest.approx(pos, abs=0.05)
-    assert got.fitness == pytest.approx(msg.fitness, abs=0.005)
+    # half a step, and a hair for the float error of a value that falls on a half step
+    half = 0.5 + 1e-9
+    assert got.position == pytest.approx(pos, abs=half * 0.1)
+    assert got.fitness == pytest.approx(msg.fitness, abs=half * FITNESS.resolution)
     assert got.trials == msg.trials
 
 
