@@ -1,8 +1,8 @@
 """Golden MessagePack bytes for the Zenoh messages, built by hand from protocol/README.md
 ("Zenoh key space", "Encoding"): each message an array of its fields in declaration
 order, floats as float 64, ints in the smallest form, ``bytes`` as bin, ``FaultCommand``'s
-fault as a map with its ``kind`` tag. AgentStatus and LoopFigures are left out while
-their counters are being reworked."""
+fault as a map with its ``kind`` tag, and the status's blocks of counters nested arrays
+of their own."""
 
 from __future__ import annotations
 
@@ -82,6 +82,34 @@ GOLDEN = [
         + bytes(8),
     ),
     (
+        m.AgentStatus(
+            2.0,
+            1,
+            3,
+            {"fast": m.LoopFigures(50.0, 100, 0.5, 1.0, 2.0, 0, 1, 0.25, 1.5)},
+            m.AgentCounters(can=m.CanCounts(sent=3), modem=m.ModemCounts(rejects={"auth": 2})),
+            (1.0, 2.0, 3.0),
+            0.5,
+        ),
+        b"\x97"
+        + f(2.0)
+        + b"\x01\x03"
+        # loops: a map of one, "fast" -> LoopFigures, an array of 9
+        + (b"\x81\xa4fast\x99" + floats(50.0) + b"\x64" + floats(0.5, 1.0, 2.0) + b"\x00\x01")
+        + floats(0.25, 1.5)
+        # counters: AgentCounters, an array of 9, each block an array with every field
+        + b"\x99"
+        + b"\x96\x03\x00\x00\x00\x00\x80"  # can: sent 3, ..., bad {}
+        + b"\x93\x00\x80\x80"  # mavlink: sent, received {}, commands {}
+        + b"\x97\x00\x00\x00\x00\x00\x00\x81\xa4auth\x02"  # modem: ..., rejects
+        + b"\x80"  # mesh_rejected
+        + b"\x92\x80\x00"  # ekf: rejected {}, late_dropped
+        + b"\x95\x00\x00\x00\x00\x00" * 2  # failsafe_tripped, failsafe_cleared
+        + b"\x00\x00"  # control_invalid, stall_watchdog
+        + (b"\x93" + floats(1.0, 2.0, 3.0))
+        + f(0.5),
+    ),
+    (
         m.SimStats(3.0, 150, 2.5, {"1": {"can_received": 10}}, 4, [2]),
         b"\x96" + f(3.0) + b"\xcc\x96" + f(2.5) + b"\x81\xa11\x81\xaccan_received\x0a\x04\x91\x02",
     ),
@@ -93,8 +121,8 @@ GOLDEN = [
 IDS = [type(msg).__name__ for msg, _ in GOLDEN]
 
 
-def test_every_message_type_but_agent_status_has_golden_bytes():
-    assert {type(msg) for msg, _ in GOLDEN} == set(m.MESSAGE_TYPES) - {m.AgentStatus}
+def test_every_message_type_has_golden_bytes():
+    assert {type(msg) for msg, _ in GOLDEN} == set(m.MESSAGE_TYPES)
 
 
 @pytest.mark.parametrize(("msg", "data"), GOLDEN, ids=IDS)
