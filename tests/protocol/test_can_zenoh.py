@@ -256,9 +256,12 @@ def _logger(tmp_path, mode: str, ep: str) -> subprocess.Popen:
             f"[default]\ninterface = asr_zenoh\nzenoh_config = {zcfg}\n"
         )
         env["HOME"] = str(tmp_path)
+    # Ctrl-C as a user's terminal gives it: a shell runs background jobs with SIGINT
+    # ignored, and the logger, unlike our commands, keeps what it inherits
     return subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, env=env
-    )
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, env=env,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
 
 
 @pytest.mark.parametrize("mode", ["bus_kwargs", "env", "can_conf"])
