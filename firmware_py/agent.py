@@ -122,6 +122,7 @@ class Agent:
                 robot_radius_m=cfg.model.radius_m,
                 params=cfg.params,
                 seed=cfg.seed,
+                launch_positions_m=cfg.launch_positions_m,
             ),
         )
         self.failsafes = Failsafes.standard(cfg.gcs_loss_action, cfg.failsafe)

@@ -34,19 +34,20 @@ class AgentConfig:
     control: ControlGains = field(default_factory=ControlGains)
     failsafe: FailsafeTimeouts = field(default_factory=FailsafeTimeouts)
     gcs_loss_action: Action = Action.HOLD
+    launch_positions_m: tuple[tuple[float, float, float], ...] = ()  # in roster order
 
 
 def from_scenario(sc: Scenario, robot_id: int, key: bytes, **extra: object) -> AgentConfig:
     """The agent's configuration for robot ``robot_id`` (KeyError if it is not in ``sc``)."""
     me = sc.robot(robot_id)
-    s = sc.signal
     return AgentConfig(
         robot_id=robot_id,
         roster=tuple(r.id for r in sc.robots),
+        launch_positions_m=tuple(r.position_m for r in sc.robots),
         start_position=me.position_m,
         start_yaw_rad=math.radians(me.yaw_deg),
         world_size_m=sc.world.size_m,
-        signal=SignalModel(s.i_max, s.i_min, s.dis_min_m, s.dis_max_m, s.notice, s.lock),
+        signal=robot_signal(sc),
         model=sc.robot_model,
         sensors=sc.sensors,
         water_density_kg_m3=sc.world.water_density_kg_m3,
@@ -56,4 +57,20 @@ def from_scenario(sc: Scenario, robot_id: int, key: bytes, **extra: object) -> A
         control=sc.control,
         failsafe=sc.failsafe,
         **extra,  # type: ignore[arg-type]
+    )
+
+
+def robot_signal(sc: Scenario) -> SignalModel:
+    """What the robots know of their sensor: Eq. 1 as they believe it (the scenario's model
+    mismatch, if any), the thresholds, and the noise on the datasheet."""
+    s, i = sc.signal, sc.sensors.intensity
+    return SignalModel(
+        i_max=s.i_max if i.model_i_max is None else i.model_i_max,
+        i_min=s.i_min,
+        dis_min_m=s.dis_min_m,
+        dis_max_m=s.dis_max_m if i.model_dis_max_m is None else i.model_dis_max_m,
+        notice=s.notice,
+        lock=s.lock,
+        noise=i.noise,
+        fading_db=i.fading_db,
     )

@@ -21,6 +21,7 @@ from firmware_py.search.types import (
     SearchParams,
     SignalModel,
     TargetFlag,
+    Vec,
 )
 
 
@@ -39,8 +40,8 @@ def _lawnmower(b: Brain) -> Lawnmower:
     )  # fmt: skip
 
 
-def _capture(cls: type[Capture]) -> Callable[[Brain], Capture]:
-    return lambda b: cls(b.id, b.knowledge, b.prm, b.rng, b.signal)
+def _capture(cls: type[Capture]) -> Callable[[Brain, Vec], Capture]:
+    return lambda b, centre: cls(b.id, b.knowledge, b.prm, b.rng, b.signal, centre, b.notice_radius)
 
 
 METHODS: dict[str, tuple[Callable, Callable]] = {

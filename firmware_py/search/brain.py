@@ -68,7 +68,7 @@ class Brain:
         self,
         config: BrainConfig,
         cruise_factory: Callable[[Brain], Any],
-        capture_factory: Callable[[Brain], Capture],
+        capture_factory: Callable[[Brain, Vec], Capture],  # (brain, capture box centre)
     ) -> None:
         self.cfg = config
         self.id = config.robot_id
@@ -171,7 +171,7 @@ class Brain:
             if s > self.signal.notice and not self._known_nearby(p):
                 self.alliances.open(p, s, t)
                 self.flag = RobotFlag.FOUND
-                self.capture = self._capture_factory(self)
+                self.capture = self._capture_factory(self, p)
                 self._set_goal(p, t)
             return
         if self.capture is None or self.alliance is None:
@@ -193,9 +193,10 @@ class Brain:
             # Members head for the notice position, not the alliance's best source: coming
             # in from their own directions they spread the bees, and the readings they take
             # on the way fix the target better than a cluster around one point would.
-            self.capture = self._capture_factory(self)
+            estimate = self.targets[self.alliance.ref].estimate
+            self.capture = self._capture_factory(self, estimate)
             self.flag = RobotFlag.FOUND
-            self._set_goal(self.targets[self.alliance.ref].estimate, t)
+            self._set_goal(estimate, t)
         elif change is Change.WITHDREW:
             self.capture = None
             self.flag = RobotFlag.CRUISING
@@ -237,10 +238,11 @@ class Brain:
         assert cap is not None and cap.own is not None
         if a is None:
             return  # an auctioneer still in its bid window shares once it has members
+        src, whose = cap.shared()
         self._send(
             ac.Share, target=wire_ref(a.ref), iteration=ac.ITERATION.wrap(cap.iteration),
-            position=ac.POSITION.clamp(cap.own.position), fitness=ac.FITNESS.clamp(cap.own.fitness),
-            trials=ac.TRIALS.clamp(cap.own.trials),
+            position=ac.POSITION.clamp(src.position), fitness=ac.FITNESS.clamp(src.fitness),
+            trials=ac.TRIALS.clamp(src.trials), source=whose,
         )  # fmt: skip
 
     def _lock(self, ref: Ref, p: Vec, s: float, t: float) -> None:
@@ -341,7 +343,7 @@ class Brain:
             info.estimate = np.asarray(msg.position, dtype=np.float64)
         a = self.alliance
         if a is not None and a.ref == ref and self.capture is not None and msg.src in a.members:
-            self.capture.on_share(msg.src, msg.position, msg.fitness, msg.trials, t)
+            self.capture.on_share(msg.src, msg.position, msg.fitness, msg.trials, t, msg.source)
 
     def _on_locked(self, msg: ac.Locked, t: float) -> None:
         ref = ref_of(msg.target)

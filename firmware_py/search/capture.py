@@ -56,10 +56,17 @@ class Capture:
         params: SearchParams,
         rng: np.random.Generator,
         signal: SignalModel,
+        centre: Vec,
+        reach_m: float,
     ) -> None:
         self.id = robot_id
+        self.signal = signal
         self.readings = Readings(signal)
         self.knowledge, self.params, self.rng = knowledge, params, rng
+        # The capture box: the target lies within reach_m (the notice radius) of centre,
+        # where the alliance's target was noticed.
+        self.centre = np.array(centre, dtype=np.float64)
+        self.reach_m = reach_m
         self.own: Source | None = None
         self.peers: dict[int, Source] = {}
         self.iteration = 0
@@ -81,7 +88,14 @@ class Capture:
         """A reading taken on the way (every step, not only at candidates)."""
         self.readings.add(p, s)
 
-    def on_share(self, src: int, position: Vec, fitness: float, trials: int, t: float) -> None:
+    def shared(self) -> tuple[Source, int]:
+        """What this robot's SHARE carries: a source, and whose it is (0: its own)."""
+        assert self.own is not None
+        return self.own, 0
+
+    def on_share(
+        self, src: int, position: Vec, fitness: float, trials: int, t: float, source: int = 0
+    ) -> None:
         if src != self.id:
             pos = np.asarray(position, dtype=np.float64)
             self.peers[src] = Source(pos, fitness, trials, t)
@@ -163,7 +177,7 @@ class ImprovedABC(Capture):
         pool = self.pool(t)
         high = pool[: math.ceil(len(pool) / 2)]
         best_id = pool[0][0]
-        if self.own.trials >= self.params.limit and best_id != self.id:
+        if self.own.trials >= (self.params.limit or 4) and best_id != self.id:
             self.role = "scout"
             backups = [s for i, s in pool[len(high) :] if i != self.id]
             centre = backups[int(self.rng.integers(len(backups)))].position if backups else p
@@ -210,7 +224,7 @@ class StandardABC(Capture):
         members = sorted(i for i, _ in pool)
         employed = set(members[: math.ceil(len(members) / 2)])
         worst = max(pool, key=lambda e: (e[1].trials, -e[0]))
-        if worst[0] == self.id and self.own.trials > self.params.limit:
+        if worst[0] == self.id and self.own.trials > (self.params.limit or 4):
             self.role = "scout"
             return self.box_random(p)
         if self.id in employed:

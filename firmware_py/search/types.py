@@ -58,6 +58,8 @@ class SignalModel:
     dis_max_m: float
     notice: float
     lock: float
+    noise: float = 0.0  # the sensor's additive noise, standard deviation
+    fading_db: float = 0.0  # its log-normal fading, standard deviation in dB
 
     def at(self, distance_m: float) -> float:
         """S of one target at a distance (Eq. 1, clipped)."""
@@ -81,6 +83,8 @@ class BrainConfig:
     robot_radius_m: float = 0.125
     params: SearchParams = field(default_factory=SearchParams)
     seed: int = 0
+    # where each robot of the roster is launched (the deployment plan), in roster order
+    launch_positions_m: tuple[tuple[float, float, float], ...] = ()
 
 
 @dataclass(frozen=True)

@@ -83,7 +83,10 @@ class Award(msgspec.Struct, frozen=True):
 
 
 class Share(msgspec.Struct, frozen=True):
-    """One ABC bee's food source: its position, fitness and Limit counter ``trials``."""
+    """One ABC bee's food source: its position, fitness and Limit counter ``trials``.
+
+    ``source`` names the robot whose food source this is when the sender improved or tried
+    another's (a textbook ABC onlooker); 0: the sender's own."""
 
     src: int
     seq: int
@@ -92,6 +95,7 @@ class Share(msgspec.Struct, frozen=True):
     position: tuple[float, float, float]
     fitness: float
     trials: int
+    source: int = 0
 
 
 class Locked(msgspec.Struct, frozen=True):
@@ -128,6 +132,7 @@ COST = Scaled("cost", 0.0, 3276.7, 0.1)
 FITNESS = Scaled("fitness", -10.0, 645.35, 0.01)
 ITERATION = UInt("iteration", 8)
 TRIALS = UInt("trials", 4)
+SOURCE = UInt("source", 8, 0, 254)  # a robot id, or 0
 SEQ = UInt("seq", 8)
 
 HEADER_FIELDS: tuple[Field, ...] = (robot_id("src"), SEQ)
@@ -147,6 +152,6 @@ SCHEMAS: tuple[Schema, ...] = (
     Schema(2, Notice, (TARGET, POSITION, INTENSITY)),
     Schema(3, Bid, (TARGET, COST)),
     Schema(4, Award, (TARGET, POSITION, Repeated("members", robot_id("id"), 8))),
-    Schema(5, Share, (TARGET, ITERATION, POSITION, FITNESS, TRIALS)),
+    Schema(5, Share, (TARGET, ITERATION, POSITION, FITNESS, TRIALS, SOURCE)),
     Schema(6, Locked, (TARGET, POSITION, INTENSITY)),
 )

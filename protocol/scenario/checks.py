@@ -130,12 +130,19 @@ def _check_models(sc: Scenario) -> None:
         for field in table.__struct_fields__:
             key = f"sensors.{sensor}.{field}"
             value = getattr(table, field)
-            if field == "rate_hz" or field == "max_range_m":
+            if field.startswith("model_"):
+                if value is not None:
+                    _positive(key, value)
+            elif field == "rate_hz" or field == "max_range_m":
                 _positive(key, value)
             elif "bias" in field:
                 _finite(key, (value,))
             else:
                 _non_negative(key, value)
+    i, dis_min = sc.sensors.intensity, sc.signal.dis_min_m
+    if i.model_dis_max_m is not None and i.model_dis_max_m <= dis_min:
+        key = "sensors.intensity.model_dis_max_m"
+        raise ScenarioError(key, f"must be greater than signal.dis_min_m ({dis_min})")
     if sc.acoustic is not None:
         a = sc.acoustic
         if a.profile not in MODEM_PROFILES:
@@ -268,6 +275,8 @@ def _check_settings(sc: Scenario) -> None:
     s = sc.search
     for name in s.__struct_fields__:
         key, value = f"search.{name}", getattr(s, name)
+        if value is None or isinstance(value, bool):
+            continue  # unset (the method's own) or a switch
         if name in _SEARCH_COUNTS:
             if value < _SEARCH_COUNTS[name]:
                 raise ScenarioError(key, f"must be at least {_SEARCH_COUNTS[name]}, got {value}")

@@ -99,9 +99,18 @@ class Depth(_Table):
 
 
 class Intensity(_Table):
+    """The target-signal sensor: a reading is max(0, S * 10^(F/10) + bias + N), F ~ N(0,
+    fading_db) (log-normal fading) and N ~ N(0, noise) (additive), S from Eq. 1.
+
+    ``model_i_max`` and ``model_dis_max_m`` are what the robots believe of Eq. 1 (a model
+    mismatch); unset, they believe the truth ([signal])."""
+
     rate_hz: float = 5.0
     noise: float = 0.05  # standard deviation, in signal units
     bias: float = 0.0
+    fading_db: float = 0.0  # standard deviation of the reading's level, in dB
+    model_i_max: float | None = None
+    model_dis_max_m: float | None = None
 
 
 class Sonar(_Table):
@@ -168,8 +177,16 @@ class SearchParams(_Table):
     abc_step_m: float = 6.0
     abc_step_min_m: float = 1.0
     abc_step_fraction: float = 0.5
-    abc_candidates: int = 8  # I-ABC's self-adaptive location selection; 1: plain Eq. 11
-    limit: int = 4  # the Limit rule: abandon a source unimproved this many iterations
+    abc_candidates: int = 8  # draws the signal-model pre-screen ranks (see ``prescreen``)
+    # The pre-screen: a bee draws abc_candidates positions by its method's own rule and goes
+    # to the one nearest where Eq. 1, inverted over the alliance's readings, puts the target.
+    # Unset: each method's own choice (only iabc and homing use it).
+    prescreen: bool | None = None
+    # The Limit rule: abandon a source unimproved this many iterations. Unset: the method's
+    # own (iabc and iabc-paper 4; abc SN * D, Karaboga's, for SN sources in D = 3 dimensions).
+    limit: int | None = None
+    pso_inertia: float = 0.7298  # constriction PSO (Clerc and Kennedy): chi
+    pso_acceleration: float = 1.4962  # chi * 2.05, for both the personal and the swarm term
     share_max_age_s: float = 90.0
     max_iterations: int = 80  # give the target up (and cruise again) after this many cycles
     # motion

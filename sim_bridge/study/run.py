@@ -14,12 +14,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from firmware_py.config import robot_signal
 from firmware_py.search import (
     BrainConfig,
     BrainInput,
     EventKind,
     SearchParams,
-    SignalModel,
     make_brain,
 )
 from protocol.mission_key import default_key
@@ -67,11 +67,6 @@ def make_channel(sc: Scenario, ids: list[int], opts: RunOptions, seed: int) -> C
     return AcousticChannel.from_scenario(sc, seed)
 
 
-def signal_model(sc: Scenario) -> SignalModel:
-    s = sc.signal
-    return SignalModel(s.i_max, s.i_min, s.dis_min_m, s.dis_max_m, s.notice, s.lock)
-
-
 def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None) -> RunResult:
     opts = opts or RunOptions()
     cpu0 = time.process_time()
@@ -84,12 +79,13 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
                 robot_id=r.id,
                 roster=tuple(ids),
                 world_size_m=sc.world.size_m,
-                signal=signal_model(sc),
+                signal=robot_signal(sc),
                 key=key,
                 speed_m_s=sc.robot_model.max_speed_m_s,
                 robot_radius_m=sc.robot_model.radius_m,
                 params=opts.params or sc.search,
                 seed=seed,
+                launch_positions_m=tuple(r.position_m for r in sc.robots),
             ),
         )
         for r in sc.robots

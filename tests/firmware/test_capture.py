@@ -20,7 +20,9 @@ from firmware_py.search.types import SearchParams
 
 def make(cls=ImprovedABC, robot_id=1, seed=0, **params):
     know = Knowledge((100.0, 100.0, 100.0), 0.125)
-    return cls(robot_id, know, SearchParams(**params), np.random.default_rng(seed), PAPER_SIGNAL)
+    rng = np.random.default_rng(seed)
+    centre = np.array([50.0, 50.0, 50.0])
+    return cls(robot_id, know, SearchParams(**params), rng, PAPER_SIGNAL, centre, 29.4)
 
 
 @settings(max_examples=60, deadline=None)

@@ -201,7 +201,7 @@ def test_sizes() -> None:
         "Notice": 18,
         "Bid": 13,
         "Award": 24,
-        "Share": 19,
+        "Share": 20,
         "Locked": 18,
     }
     assert SIZES[Status] <= 16

@@ -107,26 +107,30 @@ GOLDEN = [
                 (13, 200),
                 (16, 2234),  # fitness: (12.34 + 10) / 0.01
                 (4, 5),  # trials
+                (8, 0),  # source: the sender's own
             ],
         ),
-        19,
+        20,
     ),
     (
         Share(4, 201, TARGET, 0, (-50.0, 1000.0, 500.0), -10.0, 15),
         frame(
-            5, 4, 201, [*TARGET_BITS, (8, 0), (14, 0), (14, 10500), (13, 5100), (16, 0), (4, 15)]
+            5,
+            4,
+            201,
+            [*TARGET_BITS, (8, 0), (14, 0), (14, 10500), (13, 5100), (16, 0), (4, 15), (8, 0)],
         ),
-        19,  # the ends of the ranges: fitness -10 is step 0
+        20,  # the ends of the ranges: fitness -10 is step 0
     ),
     (
-        Share(4, 202, TARGET, 255, (0.0, 0.0, 0.0), 645.35, 0),
+        Share(4, 202, TARGET, 255, (0.0, 0.0, 0.0), 645.35, 0, source=7),
         frame(
             5,
             4,
             202,
-            [*TARGET_BITS, (8, 255), (14, 500), (14, 500), (13, 100), (16, 65535), (4, 0)],
+            [*TARGET_BITS, (8, 255), (14, 500), (14, 500), (13, 100), (16, 65535), (4, 0), (8, 7)],
         ),
-        19,  # fitness 645.35 is the top step, 0xFFFF
+        20,  # fitness 645.35 is the top step, 0xFFFF; an onlooker's share of robot 7's source
     ),
     (
         Locked(2, 9, TARGET, (42.0, 53.0, 10.0), 7.5),
