@@ -53,6 +53,11 @@ class RunResult:
     compute_s: float
     frames_sent: int
     frames_lost: int
+    frames_offered: int = 0  # (frame, intended receiver) pairs the brains handed the modem
+    frames_delivered: int = 0  # of those, the pairs that arrived
+    alliances: int = 0  # alliances formed, locked or not
+    give_ups: int = 0  # alliances that reached max_iterations without a lock
+    capture_efficiency: float | None = None  # median over locked targets; None: none locked
     trace: list[list[list[float]]] = field(default_factory=list)  # [time][robot][xyz]
     # 'robot r, target o.n' -> [(iteration, best fitness)]
     fitness_curves: dict[str, list[tuple[int, float]]] = field(default_factory=dict)
