@@ -10,7 +10,7 @@ import threading
 from pathlib import Path
 
 from firmware_py.failsafe import Action
-from firmware_py.search import METHODS
+from firmware_py.search import METHODS, parse_method
 from protocol.errors import InputError
 from protocol.mavlink import AGENT_URL
 from protocol.mission_key import default_key, load_key
@@ -26,6 +26,14 @@ def _point(text: str) -> tuple[float, float, float]:
     return (x, y, z)
 
 
+def _method(text: str) -> str:
+    try:
+        parse_method(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
     """Declare the command's arguments."""
     a = parser.add_argument
@@ -33,7 +41,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     a("--id", required=True, type=int, metavar="N", help="this robot's id in the scenario")
     a("--key", metavar="FILE", help="mission key (32 bytes or 64 hex digits); default: dev key")
     a("--gcs", default=AGENT_URL, metavar="URL", help=f"MAVLink out (default {AGENT_URL}); none")
-    a("--method", default="iabc", choices=sorted(METHODS), help="search method")
+    a(
+        "--method",
+        default="iabc",
+        type=_method,
+        help=f"search method: {', '.join(METHODS)}, each optionally +prescreen or +noprescreen",
+    )
     a("--autostart", action="store_true", help="arm and start without waiting for commands")
     a("--goto", type=_point, metavar="X,Y,Z", help="bring-up: hold this goal, no search")
     a("--gcs-loss", choices=["hold", "surface"], default="hold",

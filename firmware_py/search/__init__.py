@@ -7,10 +7,22 @@ machine, the auction and the frames, and differs only in its cruise or its captu
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+import msgspec
 
 from firmware_py.search.brain import Brain
-from firmware_py.search.capture import Capture, ImprovedABC, ParticleSwarm, StandardABC
-from firmware_py.search.cruise import ImprovedRandomWalk, Lawnmower, LevyWalk
+from firmware_py.search.capture import (
+    Capture,
+    Homing,
+    ImprovedABC,
+    PaperABC,
+    ParticleSwarm,
+    StandardABC,
+)
+from firmware_py.search.cruise import ImprovedRandomWalk, Lawnmower, LevyWalk, PaperRandomWalk
+from firmware_py.search.memory import VisitedCells
 from firmware_py.search.types import (
     BrainConfig,
     BrainInput,
@@ -33,10 +45,18 @@ def _levy(b: Brain) -> LevyWalk:
     return LevyWalk(b.knowledge, b.memory, b.prm, b.rng)
 
 
+def _paper_walk(b: Brain) -> PaperRandomWalk:
+    # its own memory list L (the positions it has been at), not the brain's sensed spheres
+    return PaperRandomWalk(
+        b.knowledge, VisitedCells(b.cfg.world_size_m, b.prm.memory_cell_m), b.prm, b.rng
+    )
+
+
 def _lawnmower(b: Brain) -> Lawnmower:
     return Lawnmower(
         b.knowledge, b.memory, b.prm, b.rng,
         robot_id=b.id, roster=b.cfg.roster, notice_radius_m=b.notice_radius,
+        launch_positions_m=b.cfg.launch_positions_m,
     )  # fmt: skip
 
 
@@ -44,26 +64,54 @@ def _capture(cls: type[Capture]) -> Callable[[Brain, Vec], Capture]:
     return lambda b, centre: cls(b.id, b.knowledge, b.prm, b.rng, b.signal, centre, b.notice_radius)
 
 
-METHODS: dict[str, tuple[Callable, Callable]] = {
-    "iabc": (_walk, _capture(ImprovedABC)),
-    "abc": (_walk, _capture(StandardABC)),
-    "pso": (_walk, _capture(ParticleSwarm)),
-    "lawnmower": (_lawnmower, _capture(ImprovedABC)),
-    "levy": (_levy, _capture(ImprovedABC)),
+@dataclass(frozen=True)
+class Method:
+    """A search method: how its robots cruise, how an alliance captures, and whether the
+    modem is on (``solo``: the same brain, nothing sent and nothing heard)."""
+
+    cruise: Callable[[Brain], Any]
+    capture: Callable[[Brain, Vec], Capture]
+    modem: bool = True
+
+
+METHODS: dict[str, Method] = {
+    "iabc-paper": Method(_paper_walk, _capture(PaperABC)),
+    "iabc": Method(_walk, _capture(ImprovedABC)),
+    "abc": Method(_walk, _capture(StandardABC)),
+    "pso": Method(_walk, _capture(ParticleSwarm)),
+    "homing": Method(_walk, _capture(Homing)),
+    "lawnmower": Method(_lawnmower, _capture(ImprovedABC)),
+    "levy": Method(_levy, _capture(ImprovedABC)),
+    "solo": Method(_walk, _capture(ImprovedABC), modem=False),
 }
+# A method name may end in one of these: the pre-screen switched on or off for it.
+VARIANTS = {"+prescreen": True, "+noprescreen": False}
+
+
+def parse_method(name: str) -> tuple[str, bool | None]:
+    """(method, pre-screen switch or None) of a name such as ``abc+prescreen``; ValueError
+    naming the known methods when it is none of them."""
+    for suffix, on in VARIANTS.items():
+        if name.endswith(suffix) and name[: -len(suffix)] in METHODS:
+            return name[: -len(suffix)], on
+    if name in METHODS:
+        return name, None
+    known = ", ".join(METHODS)
+    raise ValueError(f"unknown method {name!r}; one of {known}, each optionally +prescreen")
 
 
 def make_brain(method: str, config: BrainConfig) -> Brain:
-    """One robot's brain for a method of METHODS."""
-    try:
-        cruise, capture = METHODS[method]
-    except KeyError:
-        raise ValueError(f"unknown method {method!r}; one of {', '.join(METHODS)}") from None
-    return Brain(config, cruise, capture)
+    """One robot's brain for a method of METHODS (optionally with a VARIANTS suffix)."""
+    base, prescreen = parse_method(method)
+    m = METHODS[base]
+    if prescreen is not None:
+        config = replace(config, params=msgspec.structs.replace(config.params, prescreen=prescreen))
+    return Brain(config, m.cruise, m.capture, modem=m.modem)
 
 
 __all__ = [
     "METHODS",
+    "VARIANTS",
     "Brain",
     "BrainConfig",
     "BrainInput",
@@ -75,4 +123,5 @@ __all__ = [
     "SignalModel",
     "TargetFlag",
     "make_brain",
+    "parse_method",
 ]

@@ -13,6 +13,7 @@ dropped, and LOCKED ends an alliance whoever sent it.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -69,8 +70,11 @@ class Brain:
         config: BrainConfig,
         cruise_factory: Callable[[Brain], Any],
         capture_factory: Callable[[Brain, Vec], Capture],  # (brain, capture box centre)
+        *,
+        modem: bool = True,
     ) -> None:
         self.cfg = config
+        self.modem = modem  # off: nothing is sent and nothing heard (the solo ablation)
         self.id = config.robot_id
         self.prm = config.params
         self.signal = config.signal
@@ -109,7 +113,7 @@ class Brain:
         t, p = inp.t, np.asarray(inp.position, dtype=np.float64)
         self._position, self._now = p, t
         self._out = []
-        for raw in inp.frames:
+        for raw in inp.frames if self.modem else ():
             self._receive(raw, t)
         if inp.sonar is not None:
             self.knowledge.add_sonar(p, inp.yaw_rad, inp.sonar, inp.sonar_max_m)
@@ -147,7 +151,7 @@ class Brain:
     def _residual(self, p: Vec, s: float) -> float:
         """The part of S that the locked targets do not explain (their share overstated)."""
         explained = sum(
-            self.signal.at(max(float(np.linalg.norm(p - info.estimate)) - self.lock_radius, 0.0))
+            self.signal.at(max(math.dist(p, info.estimate) - self.lock_radius, 0.0))
             for info in self.targets.values()
             if info.flag is TargetFlag.SEARCHED
         )
@@ -156,8 +160,7 @@ class Brain:
     def _known_nearby(self, p: Vec) -> bool:
         """Is an alliance already on a target this robot could be sensing?"""
         return any(
-            info.flag is TargetFlag.NOTICED
-            and np.linalg.norm(p - info.estimate) <= self.notice_radius
+            info.flag is TargetFlag.NOTICED and math.dist(p, info.estimate) <= self.notice_radius
             for info in self.targets.values()
         )
 
@@ -207,6 +210,8 @@ class Brain:
         assert self.capture is not None
         self.capture.start(p, fit, t)
         self.flag = RobotFlag.SEARCHING
+        ref = self.alliances.current
+        self._event(t, EventKind.SEARCH, ref=ref, position=p.tolist(), fitness=fit)
         self._share(t)
         self._next_candidate(p, t)
 
@@ -230,6 +235,7 @@ class Brain:
     def _next_candidate(self, p: Vec, t: float) -> None:
         cap = self.capture
         assert cap is not None
+        self._sync_members()
         cap.adapt_step(self.signal.radius(max(self._latest or 0.0, self.signal.notice)))
         self._set_goal(cap.next_candidate(p, t), t)
 
@@ -269,12 +275,12 @@ class Brain:
     # ------------------------------------------------------------------ timers and motion
     def _set_goal(self, q: Vec, t: float) -> None:
         q = self.knowledge.clamp(np.asarray(q, dtype=np.float64))
-        travel = float(np.linalg.norm(q - self._position)) / self.cfg.speed_m_s
+        travel = math.dist(q, self._position) / self.cfg.speed_m_s
         self.goal = _Goal(q, t + 1.5 * travel + 10.0)
 
     def _arrived(self, p: Vec, t: float) -> bool:
         g = self.goal
-        return g is None or t >= g.deadline or np.linalg.norm(g.point - p) <= self.prm.arrive_m
+        return g is None or t >= g.deadline or math.dist(g.point, p) <= self.prm.arrive_m
 
     def _advance(self, p: Vec, t: float) -> None:
         if self.alliances.close_due(t) and self.capture is not None and self.capture.own is None:
@@ -288,6 +294,8 @@ class Brain:
 
     # ------------------------------------------------------------------ the modem
     def _send(self, cls: type[ac.Message], **fields: object) -> None:
+        if not self.modem:
+            return
         msg = cls(src=self.id, seq=self._seq, **fields)
         self._seq = ac.SEQ.wrap(self._seq + 1)
         self._out.append(ac.encode(msg, self.cfg.key))
@@ -315,7 +323,8 @@ class Brain:
     def _on_status(self, msg: ac.Status, t: float) -> None:
         p = np.asarray(msg.position, dtype=np.float64)
         self.knowledge.add_peer(msg.src, t, p)
-        self.memory.add_sensed(p, self._sensed_radius)
+        if self.cruise.shares_memory:  # the paper's walk remembers only its own cells
+            self.memory.add_sensed(p, self._sensed_radius)
 
     def _remember(self, p: Vec) -> None:
         cell = self.memory.cell(p)
@@ -343,7 +352,13 @@ class Brain:
             info.estimate = np.asarray(msg.position, dtype=np.float64)
         a = self.alliance
         if a is not None and a.ref == ref and self.capture is not None and msg.src in a.members:
+            self._sync_members()
             self.capture.on_share(msg.src, msg.position, msg.fitness, msg.trials, t, msg.source)
+
+    def _sync_members(self) -> None:
+        """The capture's view of the alliance: its leader's latest AWARD."""
+        if self.capture is not None and self.alliance is not None:
+            self.capture.members = self.alliance.members
 
     def _on_locked(self, msg: ac.Locked, t: float) -> None:
         ref = ref_of(msg.target)

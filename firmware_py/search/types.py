@@ -114,7 +114,8 @@ class EventKind(enum.Enum):
     JOIN = "join"  # it joined an alliance it was awarded to
     WITHDRAW = "withdraw"  # it gave its own auction up for a stronger notice of the target
     DROPPED = "dropped"  # its leader's later award no longer names it
-    ITERATION = "iteration"  # one ABC cycle measured (iteration, fitness, best, role)
+    SEARCH = "search"  # it began its capture with a first measurement (position, fitness)
+    ITERATION = "iteration"  # one capture iteration measured (iteration, fitness, best, role)
     GIVE_UP = "give_up"  # max_iterations without a lock: the target may be noticed afresh
     LOCK = "lock"  # it locked a target (position, intensity, iterations, evaluations)
     HEARD_LOCK = "heard_lock"  # another robot's LOCKED

@@ -21,6 +21,7 @@ class Channel(Protocol):
     """The broadcast channel among a run's robots, called with non-decreasing sim times."""
 
     sent: int  # frames handed to send()
+    delivered: int  # (frame, receiver) pairs handed out by receive()
     lost: int  # (frame, receiver) pairs not delivered
     bytes_sent: dict[int, int]  # per sender
 

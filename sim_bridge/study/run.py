@@ -22,11 +22,13 @@ from firmware_py.search import (
     SearchParams,
     make_brain,
 )
+from firmware_py.search.types import Vec
 from protocol.mission_key import default_key
 from protocol.scenario import Scenario, radius_for
 from sim_bridge.acoustic.channel import AcousticChannel
 from sim_bridge.study.channel import Channel, SimpleChannel
 from sim_bridge.study.kinematics import KinematicSwarm
+from sim_bridge.world.sensors import intensity_reading
 
 
 @dataclass(frozen=True)
@@ -97,12 +99,13 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
     ]
     swarm = KinematicSwarm(sc, np.array([r.position_m for r in sc.robots]))
     channel = make_channel(sc, ids, opts, seed)
-    rng = np.random.default_rng([seed, 7])
-    noise = sc.sensors.intensity
+    rng = np.random.default_rng([seed, 7])  # the same noise stream for every method
+    sensor = sc.sensors.intensity
     sonar_max = sc.sensors.sonar.max_range_m
     lock_r = radius_for(sc.signal.lock, sc.signal) + 0.5
     locked_at: list[float | None] = [None] * len(sc.targets)
-    iterations = evaluations = 0
+    efficiency: list[float] = []
+    began: dict[int, tuple[float, Vec]] = {}  # robot -> (path so far, position) at alliance start
     trace: list[list[list[float]]] = []
     next_trace = 0.0
     goals = swarm.p.copy()
@@ -112,8 +115,7 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
     for _ in range(steps + 1):
         channel.set_positions(t, dict(zip(ids, map(tuple, swarm.p.tolist()), strict=True)))
         inbox = channel.receive(t)
-        s = swarm.intensity() + noise.bias + rng.normal(0.0, noise.noise, len(ids))
-        s = np.maximum(s, 0.0)
+        s = intensity_reading(swarm.intensity(), sensor, rng)
         sonar = swarm.sonar(sonar_max)
         for i, brain in enumerate(brains):
             n_events = len(brain.events)
@@ -133,12 +135,14 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
             for frame in out.frames:
                 channel.send(t, ids[i], frame)
             for ev in brain.events[n_events:]:
-                if ev.kind is EventKind.LOCK:
+                if ev.kind in (EventKind.NOTICE, EventKind.JOIN):
+                    began[i] = (float(swarm.path_m[i]), swarm.p[i].copy())
+                elif ev.kind is EventKind.LOCK:
                     k = _target_at(swarm, i, lock_r)
                     if k is not None and locked_at[k] is None:
                         locked_at[k] = t
-                        iterations += int(ev.data["iterations"])
-                        evaluations += int(ev.data["evaluations"])
+                        if i in began:
+                            efficiency.append(_efficiency(swarm, i, k, *began[i]))
         if opts.trace_every_s and t >= next_trace:
             trace.append(swarm.p.tolist())
             next_trace = t + opts.trace_every_s
@@ -147,6 +151,8 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
         swarm.step(goals, speeds, opts.dt_s)
         t += opts.dt_s
     success = all(x is not None for x in locked_at)
+    rounds = _alliance_rounds(brains)
+    others = len(ids) - 1
     return RunResult(
         method=method,
         seed=seed,
@@ -155,14 +161,21 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
         if success
         else sc.limits.max_time_s,
         locked_at_s=locked_at,
-        capture_iterations=iterations,
-        evaluations=evaluations,
+        capture_iterations=sum(rounds.values()),
+        evaluations=len(_events(brains, EventKind.SEARCH, EventKind.ITERATION)),
         path_length_m=float(swarm.path_m.sum()),
         bytes_sent_per_robot=sum(channel.bytes_sent.values()) / len(ids),
         collisions=swarm.collisions,
         compute_s=time.process_time() - cpu0,
         frames_sent=channel.sent,
         frames_lost=channel.lost,
+        frames_offered=channel.sent * others,
+        frames_delivered=channel.delivered,
+        alliances=len(rounds),
+        give_ups=len(
+            {e.data["ref"] for b in brains for e in b.events if e.kind is EventKind.GIVE_UP}
+        ),
+        capture_efficiency=float(np.median(efficiency)) if efficiency else None,
         trace=trace,
         fitness_curves=_fitness_curves(brains),
         lock_positions=[
@@ -175,6 +188,28 @@ def _target_at(swarm: KinematicSwarm, i: int, radius: float) -> int | None:
     d = np.linalg.norm(swarm.targets - swarm.p[i], axis=1)
     k = int(np.argmin(d))
     return k if d[k] <= radius else None
+
+
+def _efficiency(swarm: KinematicSwarm, i: int, k: int, path0: float, p0: Vec) -> float:
+    """Robot i's path from its alliance's start to its lock of target k, over the straight
+    distance from where it was then to the target (1: straight there)."""
+    straight = float(np.linalg.norm(swarm.targets[k] - p0))
+    return (float(swarm.path_m[i]) - path0) / max(straight, 1e-9)
+
+
+def _alliance_rounds(brains: list) -> dict[tuple[int, int], int]:
+    """Per alliance (target ref), its alliance-wide rounds of fitness measurements: the
+    most iterations any member measured in it, locked, given up or dissolved alike."""
+    rounds: dict[tuple[int, int], int] = {}
+    for e in _events(brains, EventKind.SEARCH, EventKind.ITERATION):
+        ref = tuple(e.data["ref"])
+        rounds[ref] = max(rounds.get(ref, 0), int(e.data.get("iteration", 0)))
+    return rounds
+
+
+def _events(brains: list, *kinds: EventKind) -> list:
+    """Every brain's events of these kinds, brain by brain."""
+    return [e for b in brains for e in b.events if e.kind in kinds]
 
 
 def _fitness_curves(brains: list) -> dict[str, list[tuple[int, float]]]:

@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from protocol import messages as m
 from protocol.scenario import SENSOR_NAMES, Scenario, intensity
+from protocol.scenario.schema import Intensity
 from protocol.vehicle import GRAVITY_M_S2, rotation
 from sim_bridge.world.raycast import ranges
 from sim_bridge.world.water import sound_speed_mackenzie
@@ -47,6 +48,15 @@ SONAR_AXES = np.array(
     [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64
 )
 _EPS = 1e-9  # in periods: float noise in t never moves a reading to the next call
+
+
+def intensity_reading(s: np.ndarray, c: Intensity, rng: np.random.Generator) -> np.ndarray:
+    """What the intensity sensor reads where the true signal is ``s``: log-normal fading
+    (only drawn when there is some, so a scenario without it keeps its noise stream), the
+    bias and additive noise, never below zero."""
+    if c.fading_db:
+        s = s * 10.0 ** (rng.normal(0.0, c.fading_db, s.shape) / 10.0)
+    return np.maximum(s + c.bias + rng.normal(0.0, c.noise, s.shape), 0.0)
 
 
 class _Truth(NamedTuple):
@@ -177,8 +187,7 @@ class SensorSuite:
     ) -> list[m.Intensity]:
         c = self.sc.sensors.intensity
         d = np.linalg.norm(x.position[idx, None, :] - self._targets.reshape(1, -1, 3), axis=2)
-        s = intensity(d, self.sc.signal).sum(axis=1)
-        s = np.maximum(s + c.bias + rng.normal(0.0, c.noise, idx.size), 0.0)
+        s = intensity_reading(intensity(d, self.sc.signal).sum(axis=1), c, rng)
         return [m.Intensity(t, v) for v in s.tolist()]
 
     def _sonar(self, t: float, idx: Idx, x: _Truth, rng: np.random.Generator) -> list[m.Sonar]:

@@ -18,6 +18,12 @@ BLOCK_KEYS = {
     "collisions",
     "compute_s_per_run",
     "evaluations",
+    "frames_offered",
+    "frames_delivered",
+    "alliances",
+    "give_ups",
+    "capture_efficiency",
+    "runs_detail",
 }
 
 
@@ -69,7 +75,7 @@ def test_results_json_has_every_key_with_sane_values(out):
 def test_table_has_a_row_per_method(out):
     rows = [ln for ln in (out / "table.md").read_text().splitlines() if ln.startswith("| ")]
     assert rows[0].startswith("| Method | Fitness | Iterations | Cost time")
-    assert [r.split("|")[1].strip() for r in rows[1:]] == ["I-ABC", "PSO"]
+    assert [r.split("|")[1].strip() for r in rows[1:]] == ["I-ABC (ours)", "PSO (constriction)"]
 
 
 def test_plots_exist_and_are_not_empty(out):
