@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
 from protocol.scenario import Scenario
-from sim_bridge.study.report import DISPLAY_NAMES
+from sim_bridge.study.report import display_name
 from sim_bridge.study.run import RunResult
 
 DPI = 120
@@ -103,7 +103,7 @@ def time_to_lock_boxplot(times: Mapping[str, list[float]], max_time_s: float, pa
     """Box plot of the time to lock all targets per method; failed runs sit at the limit."""
     fig = Figure(figsize=(1.6 * len(times) + 2.5, 4.5))
     ax = fig.add_subplot()
-    labels = [DISPLAY_NAMES.get(m, m) for m in times]
+    labels = [display_name(m) for m in times]
     ax.boxplot(list(times.values()))
     ax.set_xticks(range(1, len(labels) + 1), labels)  # not boxplot(labels=): renamed in 3.9
     for x, ts in enumerate(times.values(), start=1):
@@ -116,6 +116,39 @@ def time_to_lock_boxplot(times: Mapping[str, list[float]], max_time_s: float, pa
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=8)
     _save(fig, path)
+
+
+def noise_sweep(
+    levels_db: list[float],
+    blocks_by_level: Mapping[float, Mapping[str, Mapping]],
+    out: Path,
+    xlabel: str = "fading (dB)",
+) -> list[Path]:
+    """Success rate and median time to lock all (with its 95% CI) against a noise level, one
+    line per method, from method_block()'s blocks per level; returns the two files."""
+    levels = sorted(levels_db)
+    methods = list(dict.fromkeys(m for x in levels for m in blocks_by_level[x]))
+    success, timing = Figure(figsize=(7, 4.5)), Figure(figsize=(7, 4.5))
+    ax_s, ax_t = success.add_subplot(), timing.add_subplot()
+    for i, m in enumerate(methods):
+        xs = [x for x in levels if m in blocks_by_level[x]]
+        bs = [blocks_by_level[x][m] for x in xs]
+        t = [b["time_to_all_locked_s"] for b in bs]
+        med = np.array([ti["median"] for ti in t])
+        ci = np.array([ti["ci95"] for ti in t]).reshape(-1, 2)
+        style = {"color": _colour(i), "marker": "o", "label": display_name(m)}
+        ax_s.plot(xs, [b["success_rate"] for b in bs], **style)
+        ax_t.errorbar(xs, med, yerr=[med - ci[:, 0], ci[:, 1] - med], capsize=3, **style)
+    ax_s.set(xlabel=xlabel, ylabel="success rate", ylim=(-0.05, 1.05))
+    ax_s.set_title("Runs that locked every target")
+    ax_t.set(xlabel=xlabel, ylabel="time to lock all, median (s)")
+    ax_t.set_title("Median time to lock all targets (bars: 95% bootstrap CI)")
+    files = [out / "noise_sweep_success.png", out / "noise_sweep_time.png"]
+    for fig, ax, path in ((success, ax_s, files[0]), (timing, ax_t, files[1])):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        _save(fig, path)
+    return files
 
 
 def write_all(
@@ -149,9 +182,7 @@ def _colour(i: int) -> tuple[float, ...]:
 
 def _title(sc: Scenario, run: RunResult, what: str) -> str:
     status = f"all locked at {run.time_to_all_locked_s:.0f} s" if run.success else "not all locked"
-    return (
-        f"{DISPLAY_NAMES.get(run.method, run.method)}: {what}\n{sc.name}, seed {run.seed}, {status}"
-    )
+    return f"{display_name(run.method)}: {what}\n{sc.name}, seed {run.seed}, {status}"
 
 
 def _save(fig: Figure, path: Path) -> None:
