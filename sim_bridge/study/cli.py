@@ -138,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
         "levels": {f"{lv:g}": sweep[lv] for lv in levels},
     }
     _write(args.out / "sweep.json", json.dumps(doc, indent=2) + "\n")
-    pngs = plots.noise_sweep(levels, sweep, args.out)
+    pngs = plots.noise_sweep(levels, {lv: sweep[lv]["methods"] for lv in levels}, args.out)
     print(f"sweep    {args.out / 'sweep.json'} and {len(pngs)} PNG files")
     return 0
 
@@ -226,12 +226,12 @@ def _number(raw: str | float | None, flag: str) -> float | None:
 def _levels(text: str | None) -> list[float] | None:
     if text is None:
         return None
-    levels = []
-    for item in text.split(","):
-        value = _number(item.strip(), "fading") if item.strip() else None
-        if value is None:
-            raise InputError(f"--noise-sweep must list fading levels in dB, got {text!r}")
-        levels.append(value)
+    try:
+        levels = [_number(item.strip(), "fading") for item in text.split(",")]
+    except InputError:
+        levels = [None]
+    if any(v is None for v in levels):
+        raise InputError(f"--noise-sweep must list fading levels in dB in [0, 60), got {text!r}")
     return sorted(set(levels))
 
 

@@ -122,3 +122,77 @@ def test_bad_scenario_is_the_loaders_line(tmp_path):
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert proc.stderr.startswith("error: ") and "max_tim_s" in proc.stderr
+
+
+def test_results_pair_every_method_with_the_best(out):
+    doc = json.loads((out / "results.json").read_text())
+    (pair,) = doc["paired"]
+    assert {pair["method"], pair["against"]} == set(METHODS)
+    medians = {m: b["time_to_all_locked_s"]["median"] for m, b in doc["methods"].items()}
+    assert medians[pair["method"]] <= medians[pair["against"]]
+    assert pair["ratio"] >= 1.0 and 0.0 <= pair["p_value"] <= 1.0
+    assert "cooperation_gain" not in doc  # no solo ran
+    for b in doc["methods"].values():
+        low, high = b["time_to_all_locked_s"]["ci95"]
+        assert low <= b["time_to_all_locked_s"]["median"] <= high
+        assert 0 < b["frames_delivered"] <= b["frames_offered"]
+
+
+def quick(out, *extra: str) -> subprocess.CompletedProcess:
+    """A cheap study: the paper scenario cut to 600 s, a coarse step, two runs."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    short = out.parent / "short.toml"
+    short.write_text((SCENARIOS / "paper.toml").read_text().replace("3600.0", "600.0"))
+    return study(
+        "--scenario", str(short), "--runs", "2", "--dt", "1.0", "--out", str(out), *extra,
+    )  # fmt: skip
+
+
+def test_solo_beside_a_method_gives_its_cooperation_gain(tmp_path):
+    proc = quick(tmp_path / "o", "--methods", "iabc,solo")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads((tmp_path / "o" / "results.json").read_text())
+    gain = doc["cooperation_gain"]["iabc"]
+    t = {m: doc["methods"][m]["time_to_all_locked_s"]["median"] for m in ("iabc", "solo")}
+    assert gain["gain"] == pytest.approx(t["solo"] / t["iabc"], rel=1e-3)
+    assert doc["methods"]["solo"]["frames_offered"] == 0  # its modem is off
+
+
+def test_a_family_places_each_run_anew_and_a_variant_takes_the_prescreen(tmp_path):
+    proc = quick(tmp_path / "o", "--methods", "abc+prescreen", "--family", "wide-shallow")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert doc["scenario"]["family"] == "wide-shallow"
+    assert doc["params"]["abc+prescreen"]["prescreen"] is None  # the suffix, not [search]
+    assert "ABC (Karaboga) + pre-screen" in (tmp_path / "o" / "table.md").read_text()
+
+
+def test_noise_sweep_writes_a_study_per_level_and_the_sweep(tmp_path):
+    proc = quick(tmp_path / "o", "--methods", "iabc", "--runs", "1", "--noise-sweep", "0,3")
+    assert proc.returncode == 0, proc.stderr
+    out = tmp_path / "o"
+    doc = json.loads((out / "sweep.json").read_text())
+    assert doc["fading_db"] == [0.0, 3.0]
+    for level in ("0", "3"):
+        sub = json.loads((out / f"fading-{level}dB" / "results.json").read_text())
+        assert sub["options"]["fading_db"] == float(level)
+    for name in ("noise_sweep_success.png", "noise_sweep_time.png"):
+        assert (out / name).stat().st_size > 1000
+
+
+@pytest.mark.parametrize(
+    ("flags", "named"),
+    [
+        (("--methods", "abc+turbo"), "--methods"),
+        (("--methods", "iabc", "--noise-sweep", "0,x"), "--noise-sweep"),
+        (("--methods", "iabc", "--fading", "-1"), "--fading"),
+        (("--methods", "iabc", "--cluster", "tcp://127.0.0.1:1"), "--cluster"),
+        (("--methods", "iabc", "--tuned", "/nonexistent/tuned.json"), "--tuned"),
+        (("--methods", "iabc", "--tune", "0"), "--tune"),
+    ],
+)
+def test_bad_new_flags_are_one_line_naming_them(tmp_path, flags, named):
+    proc = quick(tmp_path / "o", *flags)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and named in lines[0], proc.stderr
