@@ -12,6 +12,7 @@ from typing import Any
 
 import msgspec
 
+from firmware_py.search.bayes import BayesCapture
 from firmware_py.search.brain import Brain
 from firmware_py.search.capture import (
     Capture,
@@ -80,6 +81,7 @@ METHODS: dict[str, Method] = {
     "abc": Method(_walk, _capture(StandardABC)),
     "pso": Method(_walk, _capture(ParticleSwarm)),
     "homing": Method(_walk, _capture(Homing)),
+    "bayes": Method(_walk, _capture(BayesCapture)),
     "lawnmower": Method(_lawnmower, _capture(ImprovedABC)),
     "levy": Method(_levy, _capture(ImprovedABC)),
     "solo": Method(_walk, _capture(ImprovedABC), modem=False),

@@ -14,7 +14,7 @@ dropped, and LOCKED ends an alliance whoever sent it.
 from __future__ import annotations
 
 import math
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -48,6 +48,7 @@ from firmware_py.search.types import (
 from protocol import acoustic as ac
 
 DEDUP_S = 60.0
+LOCK_Z = 1.645  # the lock's confidence: one-sided 95%
 
 
 @dataclass
@@ -105,6 +106,8 @@ class Brain:
         self._out: list[bytes] = []
         self._next_status = float(self.rng.uniform(0, self.prm.status_period_s))
         self._latest: float | None = None
+        self._confirm = self.prm.lock_confirm or max(1, math.ceil(self.signal.fading_db**2))
+        self._recent: deque[tuple[Vec, float]] = deque(maxlen=3 * self._confirm)  # the lock's
         self._position = np.zeros(3)
         self._now = 0.0
 
@@ -157,6 +160,21 @@ class Brain:
         )
         return s - explained
 
+    def _lock_confirmed(self, p: Vec) -> bool:
+        """Enough recent readings taken here (within 2 arrive_m) say lock, on the lower
+        confidence bound of their geometric mean (fading is a factor: its mean in dB is what
+        averages out)."""
+        if self._confirm == 1:
+            return True  # the reading that reached the lock level is enough
+        near = 2 * self.prm.arrive_m
+        here = [v for q, v in self._recent if math.dist(q, p) <= near][-self._confirm :]
+        if len(here) < self._confirm:
+            return False
+        mean_log = sum(math.log(max(v, 1e-6)) for v in here) / len(here)
+        # its one-sided 95% lower bound, so a robot just outside the lock radius rarely locks
+        spread = self.signal.fading_db * math.log(10.0) / 10.0 / math.sqrt(len(here))
+        return mean_log - LOCK_Z * spread >= math.log(self.signal.lock)
+
     def _known_nearby(self, p: Vec) -> bool:
         """Is an alliance already on a target this robot could be sensing?"""
         return any(
@@ -166,7 +184,8 @@ class Brain:
 
     def _on_intensity(self, p: Vec, s: float, t: float) -> None:
         """React to a reading ``s`` (already less what locked targets explain)."""
-        if s >= self.signal.lock:
+        self._recent.append((p, s))
+        if s >= self.signal.lock and self._lock_confirmed(p):
             ref = self.alliance.ref if self.alliance else self.alliances.new_ref()
             self._lock(ref, p, s, t)
             return

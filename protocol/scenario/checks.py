@@ -263,6 +263,7 @@ _SEARCH_COUNTS = {
     "abc_candidates": 1,
     "limit": 1,
     "max_iterations": 1,
+    "lock_confirm": 1,
 }
 _SEARCH_FRACTIONS = ("sensed_fraction", "abc_step_fraction", "t_decay")
 _CONTROL_FRACTIONS = ("force_fraction", "yaw_torque_fraction")
