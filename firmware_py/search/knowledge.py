@@ -8,17 +8,33 @@ known (it is the mission's search area).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
+from types import MappingProxyType
 
 import numpy as np
 
 from firmware_py.search.types import Vec
 
-# Body-frame directions of the six sonar beams: +x, -x, +y, -y, +z (down), -z (up).
-_BEAMS = np.array(
-    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64
-)
+# The six sonar beams, body frame: +x, -x, +y, -y, +z (down), -z (up); the vertical two
+# whatever the yaw (``add_sonar`` turns the horizontal four).
+_DOWN, _UP = (0.0, 0.0, 1.0), (0.0, 0.0, -1.0)
 _POINT_GRID_M = 0.5  # obstacle points closer than this are kept once
 _MAX_POINTS = 20000
+_WALL_TOL_M = 0.5  # a sonar return this close to a face of the box is the box
+
+
+def _xyz(p: Vec | Sequence[float]) -> list:
+    """A point's coordinates as Python numbers (exactly the values numpy would use)."""
+    return p.tolist() if isinstance(p, np.ndarray) else list(p)
+
+
+def _grid_key(x: float, y: float, z: float) -> tuple[int, int, int]:
+    """The obstacle-point grid cell of a point (ValueError for NaN, as ever)."""
+    return (
+        math.floor(x / _POINT_GRID_M),
+        math.floor(y / _POINT_GRID_M),
+        math.floor(z / _POINT_GRID_M),
+    )
 
 
 class Knowledge:
@@ -28,32 +44,51 @@ class Knowledge:
         self._point_keys: set[tuple[int, int, int]] = set()
         self._points = np.empty((_MAX_POINTS, 3))
         self._n = 0
-        self.peers: dict[int, tuple[float, Vec]] = {}  # id -> (time reported, position)
+        self._peers: dict[int, tuple[float, Vec]] = {}  # id -> (time reported, position)
+        # The same as Python floats, for the per-point tests (float arithmetic is numpy's,
+        # element for element, without a small array's overhead).
+        self._peer_xyz: dict[int, tuple[float, float, float, float]] = {}  # id -> (t, x, y, z)
+        r = robot_radius_m
+        self._inner = tuple((self.size - r).tolist())  # the far faces a robot radius in
+        self._walls = tuple((self.size - _WALL_TOL_M).tolist())
 
     # --- learning
     def add_sonar(
         self, position: Vec, yaw_rad: float, ranges: tuple[float, ...], max_m: float
     ) -> None:
-        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        for beam, r in zip(_BEAMS, ranges, strict=True):
+        beams = None
+        for b, r in zip(range(6), ranges, strict=True):
             if not 0.0 < r < max_m:
                 continue
-            p = position + rot @ beam * (r + self.radius)
-            if self._is_wall(p):
+            if beams is None:  # the first return: most steps see none
+                c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+                # each beam turned by the yaw (Rz @ beam, exact: every beam is on one axis)
+                beams = ((c, s, 0.0), (-c, -s, 0.0), (-s, c, 0.0), (s, -c, 0.0), _DOWN, _UP)
+                px, py, pz = _xyz(position)
+                wx, wy, wz = self._walls
+            ux, uy, uz = beams[b]
+            k = float(r) + self.radius
+            x, y, z = px + ux * k, py + uy * k, pz + uz * k
+            if (
+                x <= _WALL_TOL_M or y <= _WALL_TOL_M or z <= _WALL_TOL_M
+                or x >= wx or y >= wy or z >= wz
+            ):  # fmt: skip
                 continue  # the box is already known: only remember real obstacles
-            key = tuple(int(v) for v in np.floor(p / _POINT_GRID_M))
+            key = _grid_key(x, y, z)
             if key not in self._point_keys and self._n < _MAX_POINTS:
                 self._point_keys.add(key)
-                self._points[self._n] = p
+                self._points[self._n] = (x, y, z)
                 self._n += 1
 
     def add_peer(self, robot_id: int, t: float, position: Vec) -> None:
-        self.peers[robot_id] = (t, np.asarray(position, dtype=np.float64))
+        q = np.asarray(position, dtype=np.float64)
+        self._peers[robot_id] = (t, q)
+        self._peer_xyz[robot_id] = (t, *q.tolist())
 
-    def _is_wall(self, p: Vec) -> bool:
-        tol = 0.5
-        return bool(np.any(p <= tol) or np.any(p >= self.size - tol))
+    @property
+    def peers(self) -> Mapping[int, tuple[float, Vec]]:
+        """id -> (time reported, position), read-only: ``add_peer`` keeps both forms."""
+        return MappingProxyType(self._peers)
 
     # --- judging positions
     @property
@@ -62,17 +97,27 @@ class Knowledge:
 
     def inside(self, p: Vec) -> bool:
         """Within the world box, a robot radius clear of its faces (z = 0 is the surface)."""
+        return self._inside(*_xyz(p))
+
+    def _inside(self, x: float, y: float, z: float) -> bool:
         r = self.radius
-        return bool(np.all(p >= r) and np.all(p <= self.size - r))
+        hx, hy, hz = self._inner
+        return x >= r and y >= r and z >= r and x <= hx and y <= hy and z <= hz
 
     def clamp(self, p: Vec) -> Vec:
-        return np.clip(p, self.radius, self.size - self.radius)
+        """``np.clip(p, radius, size - radius)``, element for element (NaN stays NaN)."""
+        lo = self.radius
+        out = []
+        for v, hi in zip(_xyz(p), self._inner, strict=True):
+            v = lo if v <= lo else v
+            out.append(hi if v >= hi else v)
+        return np.array(out, dtype=np.float64)
 
     def obstacle_near(self, p: Vec, margin_m: float) -> bool:
-        pts = self.obstacle_points
-        if len(pts) == 0:
+        if self._n == 0:
             return False
-        return bool(np.min(np.sum((pts - p) ** 2, axis=1)) < margin_m**2)
+        d2 = ((self._points[: self._n] - p) ** 2).sum(axis=1)
+        return bool(d2.min() < margin_m**2)
 
     def path_blocked(self, a: Vec, b: Vec, clearance_m: float) -> bool:
         """Does the segment a->b pass within ``clearance_m`` of a remembered obstacle point?"""
@@ -86,14 +131,22 @@ class Knowledge:
         return bool(np.min(np.sum((pts - closest) ** 2, axis=1)) < clearance_m**2)
 
     def peer_positions(self, t: float, max_age_s: float) -> np.ndarray:
-        fresh = [q for tp, q in self.peers.values() if t - tp <= max_age_s]
+        fresh = [q for tp, q in self._peers.values() if t - tp <= max_age_s]
         return np.array(fresh).reshape(-1, 3)
 
     def peer_near(self, p: Vec, t: float, margin_m: float, max_age_s: float) -> bool:
-        return any(
-            t - tp <= max_age_s and float(np.sum((q - p) ** 2)) < margin_m**2
-            for tp, q in self.peers.values()
-        )
+        return self._peer_near(*_xyz(p), t, margin_m, max_age_s)
+
+    def _peer_near(
+        self, x: float, y: float, z: float, t: float, margin_m: float, max_age_s: float
+    ) -> bool:
+        m2 = margin_m**2
+        for tp, qx, qy, qz in self._peer_xyz.values():
+            if t - tp <= max_age_s:
+                dx, dy, dz = qx - x, qy - y, qz - z
+                if dx * dx + dy * dy + dz * dz < m2:  # summed in numpy's order: x, y, z
+                    return True
+        return False
 
     def crash_cost(self, p: Vec, t: float, margin_m: float, peer_age_s: float) -> int:
         """Eq. 9: one for each of Obstacle(P), AUV(P) and Range(P) that holds.
@@ -101,8 +154,9 @@ class Knowledge:
         A hazard "holds" within ``margin_m`` of P: a robot steering for P would come that
         close, and its sonar and its peers' reports are all it has to go by.
         """
+        x, y, z = _xyz(p)
         return (
             int(self.obstacle_near(p, margin_m))
-            + int(self.peer_near(p, t, margin_m, peer_age_s))
-            + int(not self.inside(p))
+            + int(self._peer_near(x, y, z, t, margin_m, peer_age_s))
+            + int(not self._inside(x, y, z))
         )

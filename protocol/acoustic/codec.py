@@ -7,6 +7,7 @@ HMAC-SHA256(mission key, body). The body is handled as one big-endian integer.
 
 from __future__ import annotations
 
+import functools
 import hmac
 from binascii import crc_hqx
 from dataclasses import dataclass
@@ -27,6 +28,7 @@ _CRC_BYTES = 2
 _TAG_BYTES = 4
 _TRAILER_BYTES = _CRC_BYTES + _TAG_BYTES
 _CRC_INIT = 0xFFFF  # CRC-16/CCITT-FALSE; a zero init would not see leading zero bytes
+_DECODE_CACHE = 1024  # decoded frames kept (see _decode_cached)
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +115,12 @@ def decode(data: bytes | bytearray | memoryview, key: bytes) -> Message:
     _check_key(key)
     if type(data) is not bytes:
         data = memoryview(data).tobytes()
+    if type(key) is bytes:
+        return _decode_cached(data, key)
+    return _decode(data, key)
+
+
+def _decode(data: bytes, key: bytes) -> Message:
     n = len(data)
     if n < _MIN_SIZE:
         raise FrameError(Reason.SHORT, f"{n} bytes")
@@ -138,3 +146,8 @@ def decode(data: bytes | bytearray | memoryview, key: bytes) -> Message:
     if word & layout.pad_mask:
         raise FrameError(Reason.RANGE, "padding")
     return layout.cls(*[dec(word) for dec in layout.decoders])
+
+
+# A broadcast frame reaches every other robot as the same bytes: decode it once. Messages
+# are frozen, so the receivers may share one; rejected frames are not kept (they raise).
+_decode_cached = functools.lru_cache(maxsize=_DECODE_CACHE)(_decode)

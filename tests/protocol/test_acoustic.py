@@ -380,6 +380,22 @@ def test_bytes_like_input() -> None:
             decode(not_bytes, KEY)
 
 
+def test_a_frame_heard_again_decodes_the_same_and_a_bad_one_fails_every_time() -> None:
+    frames = [encode(m, KEY) for m in SAMPLES]
+    for _ in range(3):  # a broadcast: every receiver decodes the same bytes
+        assert [decode(f, KEY) for f in frames] == SAMPLES
+        assert [decode(bytearray(f), KEY) for f in frames] == SAMPLES
+        assert decode(frames[0], bytearray(KEY)) == SAMPLES[0]  # any bytes-like key
+        assert reason_of(frames[0], OTHER_KEY) == Reason.AUTH  # the key is part of the frame
+        assert reason_of(frames[0][:-1] + bytes([frames[0][-1] ^ 1])) == Reason.AUTH
+        with pytest.raises(ValueError, match="32 bytes"):
+            decode(frames[0], KEY[:16])
+    for i in range(3000):  # more frames than are kept: old ones decode as well as ever
+        frame = encode(Bid(2, i % 256, TargetRef(1 + i // 256, 3), 1.0), KEY)
+        assert decode(frame, KEY).seq == i % 256
+    assert [decode(f, KEY) for f in frames] == SAMPLES
+
+
 def test_frame_error_pickles() -> None:
     err = pickle.loads(pickle.dumps(FrameError(Reason.RANGE, "position.z")))
     assert (err.reason, err.detail, str(err)) == (Reason.RANGE, "position.z", "range: position.z")

@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 from helpers import SCENARIOS
 
-from protocol.scenario import Acoustic, load_scenario, parse_scenario
+from protocol.scenario import Acoustic, Obstacle, intensity, load_scenario, parse_scenario
 from sim_bridge.acoustic.channel import AcousticChannel
 from sim_bridge.study.channel import SimpleChannel
-from sim_bridge.study.kinematics import KinematicSwarm
+from sim_bridge.study.kinematics import BEAMS, KinematicSwarm
 from sim_bridge.study.run import RunOptions, make_channel
+from sim_bridge.world.raycast import AxisSonar, axis_ranges, ranges
 
 PAPER_TEXT = (SCENARIOS / "paper.toml").read_text()
 WITH_OBSTACLE = PAPER_TEXT + "\n[[obstacles]]\ncenter_m = [60.0, 80.0, 10.0]\nradius_m = 5.0\n"
@@ -135,3 +136,123 @@ def test_either_channel_takes_the_runs_calls_and_accounts_for_every_copy():
         assert 1 not in got and all(frames == [b"abcdefgh"] for frames in got.values())
         assert len(got) + ch.lost == len(ids) - 1  # one outcome per other robot
     assert simple.lost == 0  # ideal but for its delay
+
+
+class ArraySwarm:
+    """The reference: the kinematics as first written, vectorised over the robots."""
+
+    def __init__(self, sc, positions):
+        self.size = np.asarray(sc.world.size_m, dtype=np.float64)
+        self.r = sc.robot_model.radius_m
+        self.p = np.array(positions, dtype=np.float64)
+        self.n = len(self.p)
+        self.obst_c = np.array([o.center_m for o in sc.obstacles], dtype=np.float64).reshape(-1, 3)
+        self.obst_r = np.array([o.radius_m for o in sc.obstacles], dtype=np.float64)
+        self.targets = np.array([t.position_m for t in sc.targets], dtype=np.float64)
+        self.signal = sc.signal
+        self.path_m = np.zeros(self.n)
+        self.collisions = 0
+        self._touching = np.zeros(self.n, dtype=bool)
+
+    def intensity(self):
+        d = np.linalg.norm(self.p[:, None, :] - self.targets[None, :, :], axis=2)
+        return intensity(d, self.signal).sum(axis=1)
+
+    def sonar(self, max_range):
+        beams = np.broadcast_to(BEAMS, (self.n, *BEAMS.shape))
+        return ranges(self.p, beams, self.size, self.obst_c, self.obst_r, self.r, max_range)
+
+    def step(self, goals, speeds, dt):
+        delta = goals - self.p
+        dist = np.linalg.norm(delta, axis=1)
+        reach = np.minimum(speeds * dt, dist)
+        move = np.where(dist[:, None] > 1e-12, delta / np.maximum(dist, 1e-12)[:, None], 0.0)
+        q = self.p + move * reach[:, None]
+        touching = np.zeros(self.n, dtype=bool)
+        for c, rad in zip(self.obst_c, self.obst_r, strict=True):
+            v = q - c
+            d = np.linalg.norm(v, axis=1)
+            inside = d < rad + self.r
+            if inside.any():
+                normal = v[inside] / np.maximum(d[inside], 1e-9)[:, None]
+                q[inside] = c + normal * (rad + self.r + 1e-6)
+                touching |= inside
+        lo, hi = self.r, self.size - self.r
+        out = np.any((q < lo) | (q > hi), axis=1)
+        q = np.clip(q, lo, hi)
+        touching |= out
+        d = np.linalg.norm(q[:, None, :] - q[None, :, :], axis=2)
+        np.fill_diagonal(d, np.inf)
+        clash = np.any(d < 2 * self.r, axis=1)
+        q[clash] = self.p[clash]
+        touching |= clash
+        self.collisions += int(np.sum(touching & ~self._touching))
+        self._touching = touching
+        self.path_m += np.linalg.norm(q - self.p, axis=1)
+        self.p = q
+
+
+def crowded(seed, n=8, obstacles=4, targets=3):
+    """Robots packed near each other (some by a wall), obstacles and targets among them."""
+    rng = np.random.default_rng(seed)
+    text = PAPER_TEXT.split("[[robots]]")[0]
+    for i in range(n):
+        p = rng.uniform(35, 65, 3) if i % 3 else rng.uniform(0.2, 8, 3)
+        text += f"\n[[robots]]\nid = {i + 1}\nposition_m = {p.tolist()}\n"
+    for _ in range(targets):
+        text += f"\n[[targets]]\nposition_m = {rng.uniform(30, 70, 3).tolist()}\n"
+    spheres = [
+        Obstacle(center_m=tuple(rng.uniform(30, 70, 3).tolist()), radius_m=rng.uniform(1, 6))
+        for _ in range(obstacles)
+    ]  # robots may start inside one: the first step pushes them out
+    return msgspec.structs.replace(parse_scenario(text), obstacles=spheres)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_loops_move_sense_and_count_as_the_vectorised_form_to_the_bit(seed):
+    sc = crowded(seed, obstacles=seed % 4, targets=1 + seed % 3)
+    start = np.array([r.position_m for r in sc.robots])
+    fast, ref = KinematicSwarm(sc, start), ArraySwarm(sc, start)
+    rng = np.random.default_rng(seed)
+    goals = rng.uniform(-10, 110, (len(start), 3))
+    for k in range(300):
+        if k % 25 == 0:  # new goals: some at the robot, some outside the box
+            goals = np.where(rng.random((len(start), 1)) < 0.2, fast.p, goals)
+            goals = goals + rng.normal(0, 20, goals.shape) * (rng.random((len(start), 1)) < 0.5)
+        speeds = rng.choice([0.0, 0.3, 0.5], size=len(start))
+        fast.step(goals, speeds, 0.5)
+        ref.step(goals, speeds, 0.5)
+        assert np.array_equal(fast.p, ref.p)
+        assert np.array_equal(fast.sonar(10.0), ref.sonar(10.0))
+        assert np.array_equal(fast.intensity(), ref.intensity())
+    assert np.array_equal(fast.path_m, ref.path_m) and fast.path_m.sum() == ref.path_m.sum()
+    assert fast.collisions == ref.collisions
+    assert sum(ref.path_m) > 10.0
+
+
+def test_a_scalar_speed_and_many_targets_are_the_vectorised_forms_too():
+    sc = crowded(9, n=5, obstacles=2, targets=9)  # 9 targets: numpy's pairwise sum
+    start = np.array([r.position_m for r in sc.robots])
+    fast, ref = KinematicSwarm(sc, start), ArraySwarm(sc, start)
+    goals = start[::-1].copy()
+    for _ in range(100):
+        fast.step(goals, 0.5, 0.5)
+        ref.step(goals, 0.5, 0.5)
+    assert np.array_equal(fast.p, ref.p) and np.array_equal(fast.intensity(), ref.intensity())
+    assert fast.collisions == ref.collisions
+
+
+def test_axis_sonar_is_ranges_on_the_six_beams():
+    rng = np.random.default_rng(4)
+    size = np.array([100.0, 60.0, 40.0])
+    centres = rng.uniform(0, size, (12, 3))
+    radii = rng.uniform(0.5, 8, 12)
+    p = np.concatenate([rng.uniform(-1, size + 1, (300, 3)), centres[:3], centres[3:6] + 0.1])
+    beams = np.broadcast_to(BEAMS, (len(p), 6, 3))
+    sonar = AxisSonar(size, centres, radii, 0.125)
+    for max_range in (10.0, 0.5, 200.0):
+        want = ranges(p, beams, size, centres, radii, 0.125, max_range)
+        assert np.array_equal(sonar.ranges(p, max_range), want)
+        assert np.array_equal(axis_ranges(p, size, centres, radii, 0.125, max_range), want)
+    no_obstacles = ranges(p, beams, size, np.empty((0, 3)), [], 0.125, 10.0)
+    assert np.array_equal(axis_ranges(p, size, np.empty((0, 3)), [], 0.125, 10.0), no_obstacles)
