@@ -51,4 +51,4 @@ mission: $(STAMP)
 
 study: $(STAMP)
 	$(VENV)/bin/asr-swarm study --scenario scenarios/paper.toml \
-		--methods iabc,abc,pso,lawnmower,levy --runs 100 --out out/study
+		--methods iabc-paper,iabc,abc,pso,homing,bayes,lawnmower,levy,solo --runs 100 --out out/study
