@@ -358,21 +358,6 @@ class BayesCapture(Capture):
             self.peers[src] = Source(old.position, old.fitness, old.trials, t)
 
     # --- where next
-    def next_candidate(self, p: Vec, t: float) -> Vec:
-        """Where to measure next: the draw, shortened to the one-step box, clear of known
-        obstacles. Overridden (not the base's) so that no pre-screen ranks the draws: the
-        posterior already is the signal model."""
-        for _ in range(8):
-            q = self.within_step(p, self._draw(p, t))
-            if np.linalg.norm(q - p) < self.params.arrive_m:
-                # a step this small would measure nothing new (the robot is where the
-                # posterior is, and S there is short of lock): a short random step instead
-                v = self.rng.normal(size=3)
-                q = self.within_step(p, p + v / np.linalg.norm(v) * 2 * self.params.arrive_m)
-            if self.feasible(p, q):
-                return q
-        return self.within_step(p, self.box_random(p))
-
     def lock_radius(self) -> float:
         """Within this of the target S reaches lock, as the posterior gain puts it."""
         return self.signal.radius(self.signal.lock / self.gain())
@@ -392,9 +377,10 @@ class BayesCapture(Capture):
         k = int(np.argmin(np.sum((self._x[j] - p) ** 2, axis=1))) if len(j) > 1 else 0
         return self._x[j[k]].copy()
 
-    def _propose(self, p: Vec, t: float, n: int = 1) -> list[Vec]:  # type: ignore[override]
-        """``n`` draws (for a base that asks for candidates; ``next_candidate`` takes one)."""
-        return [self._draw(p, t) for _ in range(n)]
+    def _propose(self, p: Vec, t: float, n: int) -> list[Vec]:
+        """One draw whatever ``n``: no pre-screen ranks it, the posterior already is the
+        signal model."""
+        return [self._draw(p, t)]
 
     def _update(self, q: Vec, fit: float, t: float) -> None:
         self.greedy(q, fit, t)  # the food source stays the best measured position
