@@ -10,6 +10,7 @@ from ``run``) as one line on stderr and exit status 2.
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import importlib
 import logging
 import sys
@@ -50,6 +51,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not argv or argv[0] not in COMMANDS:
         _parser().parse_args(argv)  # prints usage, or the error for an unknown command
         return 2
+    # a crash, or the launcher's SIGABRT to a process that outstayed its stop grace,
+    # leaves every thread's stack on stderr (the process's log)
+    faulthandler.enable()
     name, rest = argv[0], argv[1:]
     module_name, help_text = COMMANDS[name]
     module = importlib.import_module(module_name)

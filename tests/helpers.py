@@ -37,3 +37,16 @@ def run_mission(scenario: Path, out: Path, timeout: float = 600) -> subprocess.C
          "--out", str(out)],
         capture_output=True, text=True, timeout=timeout,
     )  # fmt: skip
+
+
+def assert_all_exited_cleanly(report: dict, out: Path) -> None:
+    """Every process of the mission exited 0; else the failure shows the logs of those
+    that did not (a stack dump, when the launcher had to abort one)."""
+    bad = {name: code for name, code in report["processes"].items() if code != 0}
+    logs = "".join(
+        f"\n--- {name} (exit {code}): {out / 'logs' / f'{name}.log'}\n"
+        + (out / "logs" / f"{name}.log").read_text()[-6000:]
+        for name, code in bad.items()
+        if (out / "logs" / f"{name}.log").exists()
+    )
+    assert not bad, f"{bad}{logs}"

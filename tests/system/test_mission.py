@@ -11,7 +11,7 @@ import time
 
 import can
 import pytest
-from helpers import SCENARIOS, robots_toml, run_mission, small_scenario
+from helpers import SCENARIOS, assert_all_exited_cleanly, robots_toml, run_mission, small_scenario
 
 from protocol.scenario import parse_scenario
 from sim_bridge.mission.launcher import Mission, MissionError
@@ -41,7 +41,7 @@ def test_mission_runs_every_process_and_reports_the_lock(tmp_path):
     assert c["modem_frames_sent"] == c["modem_frames_out"] > 0, c
     assert robot["ekf_error_rms_m"] is not None and robot["ekf_error_rms_m"] < 2.0
     assert robot["path_length_m"] > 0
-    assert all(code == 0 for code in report["processes"].values()), report["processes"]
+    assert_all_exited_cleanly(report, out)
     assert (out / "mission.tlog").stat().st_size > 0
     # the robot's CAN log reads back with python-can: set-points out, ESC status in
     frames = list(can.LogReader(out / "can" / "robot1.log"))
@@ -103,7 +103,7 @@ def test_ctrl_c_stops_every_process_and_still_reports(tmp_path):
     assert "not locked" in stdout
     report = json.loads((out / "report.json").read_text())
     assert not report["all_locked"] and report["sim_time_s"] > 0
-    assert set(report["processes"].values()) == {0}, report["processes"]
+    assert_all_exited_cleanly(report, out)
     left = subprocess.run(["pgrep", "-f", str(sc)], capture_output=True, text=True).stdout
     assert not left.strip(), f"processes left behind: {left}"
 

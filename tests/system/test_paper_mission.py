@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from helpers import SCENARIOS, run_mission
+from helpers import SCENARIOS, assert_all_exited_cleanly, run_mission
 
 
 @pytest.mark.slow
@@ -15,7 +15,7 @@ def test_the_paper_mission_locks_both_targets(tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     rep = json.loads((out / "report.json").read_text())
     assert rep["all_locked"] and len(rep["targets"]) == 2
-    assert set(rep["processes"].values()) == {0}
+    assert_all_exited_cleanly(rep, out)
     assert rep["lockstep_dropped"] == []
     for rid, robot in rep["robots"].items():
         assert robot["ekf_error_rms_m"] < 2.0, rid
