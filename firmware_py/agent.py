@@ -123,6 +123,7 @@ class Agent:
                 params=cfg.params,
                 seed=cfg.seed,
                 launch_positions_m=cfg.launch_positions_m,
+                modem=cfg.modem,
             ),
         )
         self.failsafes = Failsafes.standard(cfg.gcs_loss_action, cfg.failsafe)

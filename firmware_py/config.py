@@ -2,7 +2,8 @@
 
 The scenario file also holds the targets and obstacles; ``from_scenario`` copies only
 what a robot may know (its id, the roster and launch positions, the search box, its own
-model and sensors, the signal thresholds, the search, control and failsafe settings), so
+model and sensors and modem, the signal thresholds, the search, control and failsafe
+settings), so
 nothing downstream can reach the rest.
 """
 
@@ -13,6 +14,7 @@ from dataclasses import dataclass, field
 
 from firmware_py.failsafe import Action
 from firmware_py.search import SearchParams, SignalModel
+from protocol.modems import ModemPlan, modem_for
 from protocol.scenario import ControlGains, FailsafeTimeouts, RobotModel, Scenario, Sensors
 
 
@@ -35,6 +37,7 @@ class AgentConfig:
     failsafe: FailsafeTimeouts = field(default_factory=FailsafeTimeouts)
     gcs_loss_action: Action = Action.HOLD
     launch_positions_m: tuple[tuple[float, float, float], ...] = ()  # in roster order
+    modem: ModemPlan | None = None  # None: the ideal modem
 
 
 def from_scenario(sc: Scenario, robot_id: int, key: bytes, **extra: object) -> AgentConfig:
@@ -56,8 +59,15 @@ def from_scenario(sc: Scenario, robot_id: int, key: bytes, **extra: object) -> A
         params=sc.search,
         control=sc.control,
         failsafe=sc.failsafe,
+        modem=modem_plan(sc),
         **extra,  # type: ignore[arg-type]
     )
+
+
+def modem_plan(sc: Scenario) -> ModemPlan:
+    """The robot's own modem (the scenario's profile and datasheet overrides) as the whole
+    roster shares it in this world: what the brain paces its traffic by."""
+    return ModemPlan.of(modem_for(sc.acoustic), len(sc.robots), sc.world.size_m)
 
 
 def robot_signal(sc: Scenario) -> SignalModel:

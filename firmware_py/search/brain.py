@@ -34,6 +34,8 @@ from firmware_py.search.capture import Capture
 from firmware_py.search.evaluation import SignalHistory, fitness
 from firmware_py.search.knowledge import Knowledge
 from firmware_py.search.memory import VisitedCells
+from firmware_py.search.outbox import Outbox, rules_for
+from firmware_py.search.schedule import paced, pacer_for
 from firmware_py.search.types import (
     STAGE_OF_FLAG,
     BrainConfig,
@@ -77,7 +79,10 @@ class Brain:
         self.cfg = config
         self.modem = modem  # off: nothing is sent and nothing heard (the solo ablation)
         self.id = config.robot_id
-        self.prm = config.params
+        # a slow modem stretches the timings and paces the frames (schedule.py, outbox.py);
+        # with the modem off there is nothing to pace
+        plan = config.modem if modem else None
+        self.prm = paced(config.params, plan)
         self.signal = config.signal
         self.rng = np.random.default_rng([config.seed, config.robot_id])
         self.knowledge = Knowledge(config.world_size_m, config.robot_radius_m)
@@ -104,6 +109,9 @@ class Brain:
         self._seq = 0
         self._seen: dict[tuple[int, int], float] = {}
         self._out: list[bytes] = []
+        pacer = pacer_for(plan, config.roster.index(self.id),
+                          np.random.default_rng([config.seed, config.robot_id, 1]))  # fmt: skip
+        self.outbox = Outbox(pacer, rules_for(self.prm))
         self._next_status = float(self.rng.uniform(0, self.prm.status_period_s))
         self._latest: float | None = None
         self._confirm = self.prm.lock_confirm or max(1, math.ceil(self.signal.fading_db**2))
@@ -134,6 +142,11 @@ class Brain:
             self._send(
                 ac.Status, position=ac.POSITION.clamp(p), stage=self.stage, flags=self.status_flags
             )
+        for cls, fields in self.outbox.release(t):
+            msg = cls(src=self.id, seq=self._seq, **fields)
+            self._seq = ac.SEQ.wrap(self._seq + 1)
+            self._out.append(ac.encode(msg, self.cfg.key))
+            self.counters.frames_out += 1
         assert self.goal is not None
         return BrainOutput(self.goal.point, self.cfg.speed_m_s, tuple(self._out), self.stage)
 
@@ -315,10 +328,7 @@ class Brain:
     def _send(self, cls: type[ac.Message], **fields: object) -> None:
         if not self.modem:
             return
-        msg = cls(src=self.id, seq=self._seq, **fields)
-        self._seq = ac.SEQ.wrap(self._seq + 1)
-        self._out.append(ac.encode(msg, self.cfg.key))
-        self.counters.frames_out += 1
+        self.outbox.put(self._now, cls, fields)
 
     def _receive(self, raw: bytes, t: float) -> None:
         self.counters.frames_in += 1

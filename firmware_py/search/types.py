@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol.acoustic import Stage
+from protocol.modems import ModemPlan
 from protocol.scenario import SearchParams
 from protocol.scenario.signal_model import intensity_at, radius_for
 
@@ -85,6 +86,7 @@ class BrainConfig:
     seed: int = 0
     # where each robot of the roster is launched (the deployment plan), in roster order
     launch_positions_m: tuple[tuple[float, float, float], ...] = ()
+    modem: ModemPlan | None = None  # None: the ideal modem, no airtime to share
 
 
 @dataclass(frozen=True)

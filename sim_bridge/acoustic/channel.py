@@ -23,9 +23,10 @@ extra delay a fault adds). Duplicates and corrupted copies are counted per link 
 
 MAC (the profile's ``mac``): ``aloha`` transmits as soon as the modem is idle; ``csma``
 also waits while it hears a signal (within detection range), then backs off uniform(0,
-airtime); ``tdma`` gives robot i (in ``ids`` order) slot i of n, slot = airtime(frame_bytes)
-+ the longest propagation time in the world + TDMA_GUARD_S, and starts a frame only if
-it will have arrived everywhere before the slot ends. A modem sends one frame at a time;
+airtime); ``tdma`` gives robot i (in ``ids`` order) slot i of n, as the robots' own plan
+has it (``protocol.modems.ModemPlan``: slot = airtime(frame_bytes) + the longest
+propagation across the world + a guard), and starts a frame only if it will have arrived
+everywhere before the slot ends. A modem sends one frame at a time;
 while it transmits, it hears nothing (half duplex).
 """
 
@@ -40,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from protocol.messages import AcousticStats, LinkCounts
+from protocol.modems import ModemPlan
 from protocol.scenario.schema import Scenario, World
 from sim_bridge.acoustic.faults import Faults, Impairment, impairments_from
 from sim_bridge.acoustic.link_budget import Environment
@@ -61,7 +63,6 @@ OUTCOMES: tuple[str, ...] = (
     "partition",
     "too_long",
 )
-TDMA_GUARD_S = 0.1
 _PRUNE_AT = 16  # signals kept per receiver before ended ones are dropped
 
 
@@ -157,9 +158,8 @@ class AcousticChannel:
         self._now = -math.inf
         reach = min(math.hypot(*world.size_m), p.interference_range_m)
         self.max_propagation_s = reach / self.sound_speed_m_s
-        self.slot_s = p.tdma_slot_s or (
-            p.airtime_s(p.frame_bytes) + self.max_propagation_s + TDMA_GUARD_S
-        )
+        self.plan = ModemPlan.of(p, len(self.ids), world.size_m)
+        self.slot_s = self.plan.slot_s
         if p.mac == "tdma" and self.slot_s < p.airtime_s(p.frame_bytes) + self.max_propagation_s:
             raise ValueError(f"TDMA slot {self.slot_s} s is too short for a full frame")
         self._slot_of = {i: k for k, i in enumerate(self.ids)}
@@ -328,13 +328,7 @@ class AcousticChannel:
             )
             return busy + airtime * float(self.rng.random()) if busy > now else now
         if mac == "tdma":
-            slot, period = self.slot_s, self.slot_s * len(self.ids)
-            begin = math.floor(now / period) * period + self._slot_of[src] * slot
-            if now < begin - 1e-9:
-                return begin
-            if now + airtime + self.max_propagation_s <= begin + slot + 1e-9:
-                return now
-            return begin + period
+            return self.plan.tdma_start(self._slot_of[src], now, airtime, self.max_propagation_s)
         return now
 
     def _transmit(self, src: int, frame: bytes, t0: float, airtime: float) -> None:

@@ -22,8 +22,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from protocol.acoustic import MAX_FRAME_BYTES
-from protocol.scenario.schema import MODEM_PROFILES, Acoustic, Mac
+from protocol.modems import MODEMS, ModemSpec, modem_for
+from protocol.scenario.schema import MODEM_PROFILES, Acoustic
 from sim_bridge.acoustic.link_budget import (
     Environment,
     LinkBudget,
@@ -37,12 +37,11 @@ CALIBRATION_PER = 0.1
 CALIBRATION_ENV = Environment()
 
 
-@dataclass(frozen=True, slots=True)
-class ModemProfile:
-    name: str
-    bitrate_bps: float
-    frame_bytes: int  # the longest frame the modem accepts
-    preamble_s: float  # acquisition signal and turnaround guard, added to every frame
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ModemProfile(ModemSpec):
+    """A modem as the water sees it: the robots' datasheet figures (``ModemSpec``) and the
+    physics behind its range and errors."""
+
     centre_khz: float
     bandwidth_khz: float
     source_level_db: float  # dB re 1 uPa at 1 m
@@ -50,17 +49,10 @@ class ModemProfile:
     comm_range_m: float
     detection_range_m: float
     interference_range_m: float
-    half_duplex: bool = True  # a modem that is transmitting hears nothing
-    mac: Mac = "aloha"
-    tdma_slot_s: float | None = None  # None with mac "tdma": computed by the channel
     loss: float = 0.0  # extra uniform frame loss (the scenario's acoustic.loss)
     sound_speed_m_s: float | None = None  # None: Mackenzie (1981) from the water
     margin_db: float = 0.0  # implementation loss; see calibrated()
     source: str = ""  # where the figures come from
-
-    def airtime_s(self, nbytes: int) -> float:
-        """How long a frame of nbytes occupies the modem: preamble + 8 n / R."""
-        return self.preamble_s + 8.0 * nbytes / self.bitrate_bps
 
     def budget(self, env: Environment | None = None) -> LinkBudget:
         return LinkBudget(
@@ -93,21 +85,23 @@ def _tiers(comm_m: float) -> dict[str, float]:
     }
 
 
+def _spec(name: str) -> dict[str, object]:
+    """The robots' figures for the modem ``name``, as keywords of a profile."""
+    spec = MODEMS[name]
+    return {f.name: getattr(spec, f.name) for f in dataclasses.fields(ModemSpec)}
+
+
 _UNET = "range tiers: UnetStack ProtocolChannelModel ratios (1 : 1.25 : 1.5)"
 
 PROFILES: dict[str, ModemProfile] = {
     p.name: calibrated(p)
     for p in (
         ModemProfile(
-            name="ideal",
-            bitrate_bps=math.inf,
-            frame_bytes=4096,
-            preamble_s=0.0,
+            **_spec("ideal"),
             centre_khz=25.0,
             bandwidth_khz=5.0,
             source_level_db=0.0,
             modulation="none",
-            half_duplex=False,
             **_tiers(math.inf),
             source=(
                 "for debugging: infinite bit rate (zero airtime), no loss, no range limit, "
@@ -115,10 +109,7 @@ PROFILES: dict[str, ModemProfile] = {
             ),
         ),
         ModemProfile(
-            name="micron",
-            bitrate_bps=40.0,
-            frame_bytes=MAX_FRAME_BYTES,
-            preamble_s=0.5,
+            **_spec("micron"),
             centre_khz=22.0,
             bandwidth_khz=4.0,
             source_level_db=169.0,
@@ -133,10 +124,7 @@ PROFILES: dict[str, ModemProfile] = {
             ),
         ),
         ModemProfile(
-            name="micromodem-rate0",
-            bitrate_bps=80.0,
-            frame_bytes=32,
-            preamble_s=0.5,
+            **_spec("micromodem-rate0"),
             centre_khz=25.0,
             bandwidth_khz=4.0,
             source_level_db=185.0,
@@ -150,10 +138,7 @@ PROFILES: dict[str, ModemProfile] = {
             ),
         ),
         ModemProfile(
-            name="micromodem-psk6",
-            bitrate_bps=490.0,
-            frame_bytes=32,
-            preamble_s=1.0,
+            **_spec("micromodem-psk6"),
             centre_khz=25.0,
             bandwidth_khz=5.0,
             source_level_db=185.0,
@@ -167,10 +152,7 @@ PROFILES: dict[str, ModemProfile] = {
             ),
         ),
         ModemProfile(
-            name="nanomodem",
-            bitrate_bps=640.0,
-            frame_bytes=64,
-            preamble_s=0.2,
+            **_spec("nanomodem"),
             centre_khz=28.0,
             bandwidth_khz=8.0,
             source_level_db=168.0,
@@ -185,10 +167,7 @@ PROFILES: dict[str, ModemProfile] = {
             ),
         ),
         ModemProfile(
-            name="s2c",
-            bitrate_bps=13900.0,
-            frame_bytes=64,
-            preamble_s=0.1,
+            **_spec("s2c"),
             centre_khz=26.0,
             bandwidth_khz=16.0,
             source_level_db=185.0,
@@ -216,23 +195,16 @@ def profile_for(acoustic: Acoustic | None) -> ModemProfile:
     """
     if acoustic is None:
         return PROFILES["ideal"]
-    try:
-        p = PROFILES[acoustic.profile]
-    except KeyError:
-        raise ValueError(f"unknown modem profile {acoustic.profile!r}") from None
+    spec = modem_for(acoustic)  # the datasheet's overrides, as the robots apply them
     changes: dict[str, object] = {
-        name: value
-        for name, value in (
-            ("loss", acoustic.loss),
-            ("bitrate_bps", acoustic.bitrate_bps),
-            ("frame_bytes", acoustic.frame_bytes),
-            ("preamble_s", acoustic.preamble_s),
-            ("sound_speed_m_s", acoustic.sound_speed_m_s),
-            ("mac", acoustic.mac),
-        )
-        if value is not None
+        f.name: getattr(spec, f.name) for f in dataclasses.fields(ModemSpec)
     }
+    changes.update(
+        (name, value)
+        for name, value in (("loss", acoustic.loss), ("sound_speed_m_s", acoustic.sound_speed_m_s))
+        if value is not None
+    )
     if acoustic.range_m is not None:
         changes.update(_tiers(acoustic.range_m))
-    p = dataclasses.replace(p, **changes)  # type: ignore[arg-type]
+    p = dataclasses.replace(PROFILES[acoustic.profile], **changes)  # type: ignore[arg-type]
     return calibrated(p) if acoustic.range_m is not None else p

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from firmware_py.config import robot_signal
+from firmware_py.config import modem_plan, robot_signal
 from firmware_py.search import (
     BrainConfig,
     BrainInput,
@@ -93,6 +93,7 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
                 params=opts.params or sc.search,
                 seed=seed,
                 launch_positions_m=tuple(r.position_m for r in sc.robots),
+                modem=modem_plan(sc),
             ),
         )
         for r in sc.robots

@@ -38,8 +38,9 @@ from sim_bridge.acoustic.queues import AWARD, BID, DEFAULT_RULES, LOCKED, NOTICE
 from sim_bridge.world.water import sound_speed_mackenzie
 
 WORLD = World(size_m=(1000.0, 1000.0, 100.0))
-RATE0 = PROFILES["micromodem-rate0"]
-MICRON = PROFILES["micron"]
+# the physics tests send at once: ALOHA, not the profiles' own TDMA
+RATE0 = dataclasses.replace(PROFILES["micromodem-rate0"], mac="aloha")
+MICRON = dataclasses.replace(PROFILES["micron"], mac="aloha")
 
 
 def frame(kind: int, tag: int = 0, n: int = 15) -> bytes:
@@ -88,7 +89,7 @@ def test_32_bytes_at_80_bps_take_3_2_s_plus_preamble():
 
 def test_sound_speed_given_or_from_the_profile_override():
     assert channel(sound_speed_m_s=1500.0).sound_speed_m_s == 1500.0
-    p = profile_for(Acoustic(profile="micromodem-rate0", sound_speed_m_s=1480.0))
+    p = profile_for(Acoustic(profile="micromodem-rate0", sound_speed_m_s=1480.0, mac="aloha"))
     assert channel(p).sound_speed_m_s == 1480.0
 
 
@@ -167,7 +168,7 @@ def test_half_duplex_a_transmitting_receiver_loses_the_frame():
 
 @pytest.mark.parametrize("name", ["micron", "micromodem-rate0", "nanomodem"])
 def test_per_rises_with_range_and_matches_the_link_budget(name):
-    p = PROFILES[name]
+    p = dataclasses.replace(PROFILES[name], mac="aloha")
     n, size, rates = 3000, 24, []
     for frac in (0.85, 0.93, 1.0):
         d = frac * p.comm_range_m
@@ -393,8 +394,8 @@ def test_profile_for_applies_overrides():
     assert p.preamble_s == 0.2
     assert p.budget().per(300.0, 8 * p.frame_bytes) == pytest.approx(0.1)
     assert (
-        PROFILES["s2c"].mac == "aloha"
-        and profile_for(Acoustic(profile="s2c", mac="tdma")).mac == "tdma"
+        PROFILES["s2c"].mac == "tdma"
+        and profile_for(Acoustic(profile="s2c", mac="aloha")).mac == "aloha"
     )
 
 

@@ -19,7 +19,7 @@ from sim_bridge.world.water import sound_speed_mackenzie
 TWO_APART = small_scenario(
     "[[robots]]\nid = 1\nposition_m = [10.0, 50.0, 20.0]\n\n"
     "[[robots]]\nid = 2\nposition_m = [90.0, 50.0, 20.0]\n",
-    extra='\n[acoustic]\nprofile = "s2c"\n',
+    extra='\n[acoustic]\nprofile = "s2c"\nmac = "aloha"\n',  # a frame goes at once
 )
 
 

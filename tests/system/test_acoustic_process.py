@@ -23,7 +23,7 @@ from sim_bridge.world.water import sound_speed_mackenzie
 TWO = small_scenario(
     "[[robots]]\nid = 1\nposition_m = [10.0, 50.0, 20.0]\n\n"
     "[[robots]]\nid = 2\nposition_m = [90.0, 50.0, 20.0]\n",
-    extra='\n[acoustic]\nprofile = "micromodem-rate0"\n',
+    extra='\n[acoustic]\nprofile = "micromodem-rate0"\nmac = "aloha"\n',  # a frame goes at once
 )
 
 

@@ -1,0 +1,109 @@
+"""The brain's outgoing queue: superseding, expiry, dynamic priority, the modem's turn."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from brains import KEY, Net, config
+
+from firmware_py.search import BrainInput, make_brain
+from firmware_py.search.outbox import Outbox, Rule
+from firmware_py.search.schedule import SlotPacer
+from protocol import acoustic as ac
+from protocol.modems import MODEMS, ModemPlan
+
+REF = ac.TargetRef(owner=1, number=1)
+RULES = {
+    ac.Locked: Rule(8.0, 100.0),
+    ac.Award: Rule(6.0, 30.0),
+    ac.Notice: Rule(5.0, 20.0),
+    ac.Bid: Rule(5.0, 20.0),
+    ac.Share: Rule(3.0, 90.0),
+    ac.Status: Rule(1.0, 60.0),
+}
+RATE0 = ModemPlan.of(MODEMS["micromodem-rate0"], 3, (100.0, 100.0, 100.0))
+
+
+class EveryStep:
+    """A turn at every call: the queue's choices, without a MAC's."""
+
+    def open(self, t: float, nbytes: int) -> bool:
+        return True
+
+    def sent(self, t: float) -> None:
+        pass
+
+
+def status(x: float) -> dict:
+    return {"position": (x, 0.0, 0.0), "stage": ac.Stage.CRUISE, "flags": ac.StatusFlag(0)}
+
+
+def share(it: int, target: ac.TargetRef = REF) -> dict:
+    return {"target": target, "iteration": it, "position": (1.0, 2.0, 3.0), "fitness": 5.0,
+            "trials": 0, "source": 0}  # fmt: skip
+
+
+def test_with_no_airtime_to_share_everything_goes_at_once_in_order():
+    box = Outbox(None, RULES)
+    box.put(0.0, ac.Status, status(1.0))
+    box.put(0.0, ac.Share, share(1))
+    assert [c for c, _ in box.release(0.0)] == [ac.Status, ac.Share] and len(box) == 0
+
+
+def test_a_newer_message_for_the_same_target_replaces_the_waiting_one():
+    box = Outbox(EveryStep(), RULES)
+    box.put(0.0, ac.Share, share(1))
+    box.put(1.0, ac.Share, share(2))
+    box.put(1.0, ac.Share, share(7, ac.TargetRef(owner=2, number=1)))  # another target: kept
+    assert len(box) == 2 and box.counts["superseded"] == 1
+    sent = [box.release(2.0), box.release(2.0)]
+    assert sorted(f["iteration"] for ((_, f),) in sent) == [2, 7]
+
+
+def test_one_past_its_ttl_is_dropped_and_counted():
+    box = Outbox(SlotPacer(RATE0, slot=1), RULES)
+    box.put(0.0, ac.Status, status(1.0))
+    assert box.release(0.5) == []  # slot 1 has not begun
+    assert box.release(61.0) == [] and box.counts["expired"] == 1 and len(box) == 0
+
+
+def test_the_most_valuable_goes_first_and_a_type_kept_waiting_rises():
+    box = Outbox(EveryStep(), RULES)
+    box.put(0.0, ac.Status, status(1.0))
+    box.put(0.0, ac.Locked, {"target": REF, "position": (1.0, 2.0, 3.0), "intensity": 60.0})
+    box.put(0.0, ac.Share, share(1))
+    order = [box.release(1.0)[0][0] for _ in range(3)]
+    assert order == [ac.Locked, ac.Share, ac.Status]  # 8/100 per s, then 3/90, then 1/60
+    for t in range(2, 100):  # SHARE goes every second; STATUS last went at 1 s
+        box.put(float(t), ac.Share, share(t))
+        assert box.release(float(t))[0][0] is ac.Share
+    box.put(100.0, ac.Share, share(100))
+    box.put(100.0, ac.Status, status(2.0))
+    # SHARE: 3 x 1 s / 90 = 0.03; STATUS: 1 x 99 s / 60 = 1.65, so it goes first
+    assert [box.release(100.0)[0][0] for _ in range(2)] == [ac.Status, ac.Share]
+
+
+def test_a_paced_brain_sends_only_in_its_own_slot_one_frame_a_slot():
+    cfg = dataclasses.replace(config(2, [1, 2, 3]), modem=RATE0)
+    brain = make_brain("iabc", cfg)
+    sent = []
+    for k in range(2400):  # 20 min at 0.5 s: cruising, STATUS
+        t = 0.5 * k
+        out = brain.step(BrainInput(t=t, position=(50.0, 50.0, 50.0), yaw_rad=0.0,
+                                    intensity=0.0, sonar=None, sonar_max_m=10.0))  # fmt: skip
+        sent += [(t, ac.decode(f, KEY)) for f in out.frames]
+    assert sent, "a cruising robot still sends STATUS"
+    for t, msg in sent:
+        phase = t % RATE0.cycle_s
+        assert RATE0.slot_s <= phase <= 2 * RATE0.slot_s  # slot 1 of 3: robot 2
+        assert phase + RATE0.spec.airtime_s(ac.SIZES[type(msg)]) + RATE0.reach_s <= 2 * RATE0.slot_s
+    slots = [int(t // RATE0.cycle_s) for t, _ in sent]
+    assert len(slots) == len(set(slots))
+    gaps = np.diff([t for t, _ in sent])
+    assert gaps.min() >= 3 * RATE0.frame_interval_s - RATE0.slot_s  # STATUS: one in three turns
+
+
+def test_the_solo_brain_is_not_paced_as_it_sends_nothing():
+    net = Net({1: (10.0, 10.0, 10.0)}, method="solo")
+    assert net.brains[1].prm.bid_window_s == 3.0
