@@ -195,3 +195,29 @@ def test_late_bid_is_ignored():
 
     leader._receive(encode(held[0], KEY), net.t)
     assert leader.alliances.bids.get((1, 0), {}) == before
+
+
+THREE = {1: NEAR[1], 2: NEAR[2], 3: NEAR[3]}
+
+
+def _auction_frames() -> list[tuple[float, int, type]]:
+    """The auction's frames of a lossless run of THREE, in the order sent."""
+    net = Net(THREE, award_wait_s=6.0)
+    net.step({1: 4.0})
+    net.run(12.0)
+    return [(t, src, type(m)) for t, src, m in net.sent if isinstance(m, (Notice, Bid, Award))]
+
+
+@pytest.mark.parametrize("to_all", [True, False], ids=["lost-to-all", "lost-to-one"])
+@pytest.mark.parametrize("k", range(len(_auction_frames())))
+def test_the_alliance_forms_whichever_single_frame_is_lost(k, to_all):
+    lost = _auction_frames()[k]
+    net = Net(THREE, award_wait_s=6.0)
+
+    def drop(src, dst, msg):
+        return (net.t, src, type(msg)) == lost and (to_all or dst == min(set(THREE) - {src}))
+
+    net.step({1: 4.0}, drop=drop)
+    net.run(40.0, drop=drop)
+    assert net.brains[1].alliance.members == (1, 2, 3), lost
+    assert all(net.brains[i].alliance.ref == (1, 0) for i in (2, 3)), lost
