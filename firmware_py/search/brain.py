@@ -51,6 +51,7 @@ from protocol import acoustic as ac
 
 DEDUP_S = 60.0
 LOCK_Z = 1.645  # the lock's confidence: one-sided 95%
+ANNOUNCE_PERIODS = 10  # a lock is repeated with STATUS for at most this many periods
 
 
 @dataclass
@@ -113,6 +114,9 @@ class Brain:
                           np.random.default_rng([config.seed, config.robot_id, 1]))  # fmt: skip
         self.outbox = Outbox(pacer, rules_for(self.prm))
         self._next_status = float(self.rng.uniform(0, self.prm.status_period_s))
+        self._peer_locks: dict[int, int] = {}  # each peer's count of known locks (STATUS)
+        # our locks still announced: the LOCKED fields, the count we knew, until when
+        self._announcing: dict[Ref, tuple[dict[str, Any], int, float]] = {}
         self._latest: float | None = None
         self._confirm = self.prm.lock_confirm or max(1, math.ceil(self.signal.fading_db**2))
         self._recent: deque[tuple[Vec, float]] = deque(maxlen=3 * self._confirm)  # the lock's
@@ -140,8 +144,10 @@ class Brain:
         if t >= self._next_status:
             self._next_status = t + self.prm.status_period_s
             self._send(
-                ac.Status, position=ac.POSITION.clamp(p), stage=self.stage, flags=self.status_flags
-            )
+                ac.Status, position=ac.POSITION.clamp(p), stage=self.stage,
+                flags=self.status_flags, locks=ac.LOCKS.clamp(self._known_locks()),
+            )  # fmt: skip
+            self._announce_locks(t)
         for cls, fields in self.outbox.release(t):
             msg = cls(src=self.id, seq=self._seq, **fields)
             self._seq = ac.SEQ.wrap(self._seq + 1)
@@ -172,6 +178,20 @@ class Brain:
             if info.flag is TargetFlag.SEARCHED
         )
         return s - explained
+
+    def _known_locks(self) -> int:
+        return sum(info.flag is TargetFlag.SEARCHED for info in self.targets.values())
+
+    def _announce_locks(self, t: float) -> None:
+        """Each lock of ours goes out again with our STATUS until every peer's STATUS
+        counts as many locks as we knew of when we made it (or ANNOUNCE_PERIODS have
+        passed: a peer that never answers is gone or out of range)."""
+        peers = [i for i in self.cfg.roster if i != self.id]
+        for ref, (fields, known, until) in list(self._announcing.items()):
+            if t > until or all(self._peer_locks.get(i, 0) >= known for i in peers):
+                del self._announcing[ref]
+            else:
+                self._send(ac.Locked, **fields)
 
     def _lock_confirmed(self, p: Vec) -> bool:
         """Enough recent readings taken here (within 2 arrive_m) say lock, on the lower
@@ -284,13 +304,14 @@ class Brain:
         )  # fmt: skip
 
     def _lock(self, ref: Ref, p: Vec, s: float, t: float) -> None:
-        self._send(
-            ac.Locked, target=wire_ref(ref), position=ac.POSITION.clamp(p),
-            intensity=ac.INTENSITY.clamp(s),
-        )  # fmt: skip
+        fields = {"target": wire_ref(ref), "position": ac.POSITION.clamp(p),
+                  "intensity": ac.INTENSITY.clamp(s)}  # fmt: skip
+        self._send(ac.Locked, **fields)
         iterations = self.capture.iteration if self.capture else 0
         evaluations = self.capture.evaluations if self.capture else 0
         self.alliances.mark_locked(ref, p)
+        until = t + ANNOUNCE_PERIODS * self.prm.status_period_s
+        self._announcing[ref] = (fields, self._known_locks(), until)
         self._event(
             t, EventKind.LOCK, ref=ref, position=p.tolist(), intensity=s,
             iterations=iterations, evaluations=evaluations,
@@ -350,6 +371,7 @@ class Brain:
         handler(self, msg, t)
 
     def _on_status(self, msg: ac.Status, t: float) -> None:
+        self._peer_locks[msg.src] = msg.locks
         p = np.asarray(msg.position, dtype=np.float64)
         self.knowledge.add_peer(msg.src, t, p)
         if self.cruise.shares_memory:  # the paper's walk remembers only its own cells
@@ -391,6 +413,9 @@ class Brain:
 
     def _on_locked(self, msg: ac.Locked, t: float) -> None:
         ref = ref_of(msg.target)
+        known = self.targets.get(ref)
+        if known is not None and known.flag is TargetFlag.SEARCHED:
+            return  # an announcement repeated for a peer that had not heard it
         pos = np.asarray(msg.position, dtype=np.float64)
         mine = self.alliances.current
         same_as_mine = mine == ref or (mine is not None and self._is_target_of(mine, pos))

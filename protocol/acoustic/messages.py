@@ -44,13 +44,17 @@ class TargetRef(msgspec.Struct, frozen=True):
 
 
 class Status(msgspec.Struct, frozen=True):
-    """A robot's periodic heartbeat: where it is, its mission stage and health flags."""
+    """A robot's periodic heartbeat: where it is, its mission stage and health flags.
+
+    ``locks`` is how many targets the sender knows to be locked (0..15): a robot that
+    locked one announces it until every peer's STATUS shows it knows."""
 
     src: int
     seq: int
     position: tuple[float, float, float]
     stage: Stage
     flags: StatusFlag
+    locks: int = 0
 
 
 class Notice(msgspec.Struct, frozen=True):
@@ -134,6 +138,7 @@ ITERATION = UInt("iteration", 8)
 TRIALS = UInt("trials", 4)
 SOURCE = UInt("source", 8, 0, 254)  # a robot id, or 0
 SEQ = UInt("seq", 8)
+LOCKS = UInt("locks", 4)
 
 HEADER_FIELDS: tuple[Field, ...] = (robot_id("src"), SEQ)
 
@@ -148,7 +153,9 @@ class Schema:
 
 
 SCHEMAS: tuple[Schema, ...] = (
-    Schema(1, Status, (POSITION, Enumerated("stage", Stage, 3), Flags("flags", StatusFlag, 5))),
+    Schema(
+        1, Status, (POSITION, Enumerated("stage", Stage, 3), Flags("flags", StatusFlag, 5), LOCKS)
+    ),
     Schema(2, Notice, (TARGET, POSITION, INTENSITY)),
     Schema(3, Bid, (TARGET, COST)),
     Schema(4, Award, (TARGET, POSITION, Repeated("members", robot_id("id"), 8))),

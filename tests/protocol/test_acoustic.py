@@ -84,10 +84,10 @@ def seal(body: bytes, key: bytes = KEY) -> bytes:
 
 
 def status_body(
-    version=1, type_id=1, src=7, seq=200, x=500, y=500, z=100, stage=1, flags=3
+    version=1, type_id=1, src=7, seq=200, x=500, y=500, z=100, stage=1, flags=3, locks=0
 ) -> bytes:
     header = [(version, 3), (type_id, 4), (src, 8), (seq, 8)]
-    return pack([*header, (x, 14), (y, 14), (z, 13), (stage, 3), (flags, 5)])
+    return pack([*header, (x, 14), (y, 14), (z, 13), (stage, 3), (flags, 5), (locks, 4)])
 
 
 def award_fields(count=2, slots=(5, 6, 0, 0, 0, 0, 0, 0)) -> list[tuple[int, int]]:
@@ -190,14 +190,14 @@ def test_wire_layout_matches_the_documented_bits() -> None:
     msg = Status(7, 200, (0.0, 0.0, 0.0), Stage.CRUISE, StatusFlag.ARMED | StatusFlag.EKF_OK)
     # x, y: (0 - -50) / 0.1 = 500; z: (0 - -10) / 0.1 = 100.
     assert encode(msg, KEY) == seal(status_body())
-    assert decode(seal(status_body(x=10500, y=0, z=5100, stage=5, flags=31)), KEY) == Status(
-        7, 200, (1000.0, -50.0, 500.0), Stage.FAILSAFE, StatusFlag(31)
-    )
+    assert decode(
+        seal(status_body(x=10500, y=0, z=5100, stage=5, flags=31, locks=15)), KEY
+    ) == Status(7, 200, (1000.0, -50.0, 500.0), Stage.FAILSAFE, StatusFlag(31), 15)
 
 
 def test_sizes() -> None:
     assert {cls.__name__: n for cls, n in SIZES.items()} == {
-        "Status": 15,
+        "Status": 16,
         "Notice": 18,
         "Bid": 13,
         "Award": 24,

@@ -57,7 +57,7 @@ def frame(type_id: int, src: int, seq: int, fields: list[tuple[int, int]]) -> by
 # Each raw value is (value - min) / resolution from the README's table for the type.
 GOLDEN = [
     (
-        Status(7, 42, (12.3, -4.5, 67.8), Stage.CRUISE, StatusFlag.ARMED | StatusFlag.EKF_OK),
+        Status(7, 42, (12.3, -4.5, 67.8), Stage.CRUISE, StatusFlag.ARMED | StatusFlag.EKF_OK, 2),
         frame(
             1,
             7,
@@ -68,9 +68,10 @@ GOLDEN = [
                 (13, 778),  # z: (67.8 + 10) / 0.1
                 (3, 1),  # stage CRUISE
                 (5, 3),  # flags ARMED | EKF_OK
+                (4, 2),  # locks
             ],
         ),
-        15,
+        16,
     ),
     (
         Notice(3, 255, TARGET, (100.0, 200.5, 30.1), 4.56),
