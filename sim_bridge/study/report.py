@@ -24,13 +24,15 @@ DISPLAY_NAMES = {
     "levy": "Lévy walk + I-ABC",
     "solo": "Solo (modem off)",
 }
-PRESCREEN = "+prescreen"  # a method given the signal-model pre-screen, e.g. abc+prescreen
+# a method switched to the signal-model pre-screen or off it (abc+prescreen)
+SWITCHES = {"+prescreen": " + pre-screen", "+noprescreen": " without pre-screen"}
 
 
 def display_name(method: str) -> str:
     """The name a table or figure shows for a method."""
-    if method.endswith(PRESCREEN):
-        return display_name(method.removesuffix(PRESCREEN)) + " + pre-screen"
+    for suffix, shown in SWITCHES.items():
+        if method.endswith(suffix):
+            return display_name(method.removesuffix(suffix)) + shown
     return DISPLAY_NAMES.get(method, method)
 
 

@@ -198,6 +198,7 @@ def test_display_names():
     assert report.display_name("abc+prescreen") == "ABC (Karaboga) + pre-screen"
     assert report.display_name("new") == "new"
     assert report.display_name("new+prescreen") == "new + pre-screen"
+    assert report.display_name("iabc+noprescreen") == "I-ABC (ours) without pre-screen"
 
 
 def test_noise_sweep_writes_two_figures(tmp_path):
