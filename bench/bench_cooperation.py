@@ -1,0 +1,127 @@
+"""What cooperation buys on each modem: the brain against itself with its modem off.
+
+For every modem profile at 0% and 30% extra frame loss, ``--method`` (I-ABC by default)
+and ``solo`` run on the same seeds, every frame through the acoustic channel model
+in-process (as ``asr-swarm study`` does when a scenario names a modem). Per row: the
+frames the brains offered (each once per intended receiver) and the share delivered, the
+channel's utilisation (airtime on the water over the time to lock all, summed over the
+robots: under TDMA at most 1), the median time to lock all of both, and the cooperation
+gain (solo's median over the method's, paired by seed, with a percentile-bootstrap 95%
+interval). ``solo`` sends nothing, so it is the same on every modem and runs once.
+
+Run as ``python -m bench.bench_cooperation [--runs N] [--scenario FILE] [--jobs J]``;
+prints a Markdown table and writes ``docs/figures/cooperation_gain.png`` and, with
+``--json``, the rows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import msgspec
+import numpy as np
+from matplotlib.figure import Figure
+
+from protocol.modems import modem_for
+from protocol.scenario import MODEM_PROFILES, Acoustic, Scenario, load_scenario
+from sim_bridge.study.engine import make_engine
+from sim_bridge.study.run import RunResult, run_one
+from sim_bridge.study.stats import ratio_ci
+
+ROOT = Path(__file__).resolve().parent.parent
+LOSSES = (0.0, 0.3)
+
+
+def _scenario(path: Path, profile: str | None, loss: float) -> Scenario:
+    sc = load_scenario(path)
+    acoustic = None if profile is None else Acoustic(profile=profile, loss=loss or None)
+    return msgspec.structs.replace(sc, acoustic=acoustic)
+
+
+def _run(path: str, profile: str | None, loss: float, method: str, seed: int) -> RunResult:
+    return run_one(_scenario(Path(path), profile, loss), method, seed)
+
+
+def _utilisation(sc: Scenario, runs: list[RunResult]) -> float:
+    """Median over runs of the airtime the robots put on the water over the run's length."""
+    spec = modem_for(sc.acoustic)
+    n = len(sc.robots)
+    shares = [
+        (r.frames_sent * spec.preamble_s + 8.0 * r.bytes_sent_per_robot * n / spec.bitrate_bps)
+        / r.time_to_all_locked_s
+        for r in runs
+    ]
+    return float(np.median(shares))
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(prog="python -m bench.bench_cooperation")
+    p.add_argument("--runs", type=int, default=20)
+    p.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "corner-launch.toml")
+    p.add_argument("--method", default="iabc")
+    p.add_argument("--jobs", type=int, default=0)
+    p.add_argument("--json", type=Path)
+    args = p.parse_args(argv)
+    seeds = [1000 + i for i in range(args.runs)]
+    rows = [
+        (prof, loss) for prof in MODEM_PROFILES for loss in LOSSES if prof != "ideal" or not loss
+    ]
+    tasks = [(str(args.scenario), None, 0.0, "solo", s) for s in seeds]
+    tasks += [
+        (str(args.scenario), prof, loss, args.method, s) for prof, loss in rows for s in seeds
+    ]
+    results = make_engine(None, args.jobs).map(_run, tasks)
+    solo = {r.seed: r.time_to_all_locked_s for r in results[: len(seeds)]}
+    out = []
+    for k, (prof, loss) in enumerate(rows):
+        runs = results[len(seeds) * (k + 1) : len(seeds) * (k + 2)]
+        coop = {r.seed: r.time_to_all_locked_s for r in runs}
+        offered = sum(r.frames_offered for r in runs)
+        out.append({
+            "profile": prof, "loss": loss,
+            "frames_offered": offered,
+            "delivered": sum(r.frames_delivered for r in runs) / offered if offered else None,
+            "utilisation": _utilisation(_scenario(args.scenario, prof, loss), runs),
+            "success": float(np.mean([r.success for r in runs])),
+            "median_s": float(np.median(list(coop.values()))),
+            "solo_median_s": float(np.median(list(solo.values()))),
+            "gain": float(np.median(list(solo.values())) / np.median(list(coop.values()))),
+            "gain_ci95": ratio_ci(coop, solo),
+        })  # fmt: skip
+    print(f"| modem | extra loss | frames offered | delivered | utilisation | success | "
+          f"{args.method} median (s) | solo median (s) | gain [95% CI] |")  # fmt: skip
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---|")
+    for r in out:
+        lo, hi = r["gain_ci95"]
+        delivered = "–" if r["delivered"] is None else f"{r['delivered']:.1%}"
+        print(f"| {r['profile']} | {r['loss']:.0%} | {r['frames_offered']} | {delivered} | "
+              f"{r['utilisation']:.2f} | {r['success']:.0%} | {r['median_s']:.1f} | "
+              f"{r['solo_median_s']:.1f} | {r['gain']:.2f} [{lo:.2f}, {hi:.2f}] |")  # fmt: skip
+    fig = Figure(figsize=(9, 4))
+    ax = fig.subplots()
+    names = list(MODEM_PROFILES)
+    for j, loss in enumerate(LOSSES):
+        rs = {r["profile"]: r for r in out if r["loss"] == loss}
+        xs = [i + 0.35 * (j - 0.5) for i, n in enumerate(names) if n in rs]
+        ys = [rs[n]["gain"] for n in names if n in rs]
+        lo = [rs[n]["gain"] - rs[n]["gain_ci95"][0] for n in names if n in rs]
+        hi = [rs[n]["gain_ci95"][1] - rs[n]["gain"] for n in names if n in rs]
+        err = np.array([lo, hi])
+        ax.bar(xs, ys, 0.35, yerr=err, capsize=3, label=f"extra loss {loss:.0%}")
+    ax.axhline(1.0, color="k", lw=0.8)
+    ax.set_xticks(range(len(names)), names, rotation=20)
+    title = f"{args.method} against solo, {args.scenario.stem}, {args.runs} paired runs"
+    ax.set(ylabel="cooperation gain (solo / cooperative)", title=title)
+    ax.legend()
+    fig.tight_layout()
+    png = ROOT / "docs" / "figures" / "cooperation_gain.png"
+    fig.savefig(png, dpi=110)
+    print(f"\nplot: {png.relative_to(ROOT)}; seeds {seeds[0]}..{seeds[-1]}")
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
