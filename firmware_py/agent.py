@@ -163,6 +163,7 @@ class Agent:
         self.control_invalid = 0
         self.stall_watchdog = 0
         self.modem_received = 0
+        self.locks: list[tuple[float, tuple[float, float, float]]] = []  # (t, estimate)
         self.modem_dropped_idle = 0
         self.inbox: list[bytes] = []  # what modem_rx took, for this tick's stage run
         self.outbox: list[bytes] = []  # the brain's frames, for this tick's modem_tx
@@ -394,6 +395,7 @@ class Agent:
                 self._texts.append(mp.alliance_text(d["members"]))
             elif ev.kind is EventKind.LOCK:
                 self._texts.append(mp.locked_text(d["position"]))
+                self.locks.append((ev.t, tuple(d["position"])))
         self._n_events = len(self.brain.events)
 
     @property
@@ -563,5 +565,7 @@ class Agent:
     def _publish_status(self, t: float) -> None:
         est = tuple(float(v) for v in self.ekf.position)
         figures, sd = self.scheduler.figures(), self._position_sd()
-        status = m.AgentStatus(t, self.id, int(self.stage), figures, self.counters(), est, sd)
+        status = m.AgentStatus(
+            t, self.id, int(self.stage), figures, self.counters(), est, sd, tuple(self.locks)
+        )
         self.mesh.publish_status(status)

@@ -228,6 +228,9 @@ class AgentStatus(_Msg):
     counters: AgentCounters
     position_m: Vec3 = (0.0, 0.0, 0.0)  # the EKF's estimate, for the report's EKF error
     position_sd_m: float = 0.0
+    # every lock this robot has made, (sim time, its estimated position): how the launcher
+    # learns of a lock that went out on no modem (a solo robot's)
+    locks: tuple[tuple[float, Vec3], ...] = ()
 
 
 # Sim health for the launcher and the report: what happened on each robot's bus.

@@ -28,6 +28,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     mode.add_argument("--lockstep", action="store_true", help="lockstep, unpaced (the default)")
     mode.add_argument("--speedup", metavar="K", help="real time scaled by K, no lockstep")
     a("--key", type=Path, metavar="FILE", help="mission key (default: a fresh one in DIR)")
+    a("--method", default="iabc", metavar="NAME",
+      help="every agent's search method (default iabc; solo: the modem off)")  # fmt: skip
 
 
 def _progress(w: Watch) -> None:
@@ -50,6 +52,12 @@ def run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     if args.key:
         load_key(args.key)
+    from firmware_py.search import parse_method
+
+    try:
+        parse_method(args.method)
+    except ValueError as exc:
+        raise InputError(f"--method: {exc}") from None
     if args.speedup is not None and not _positive(args.speedup):
         raise InputError(f"--speedup must be a positive number, got {args.speedup}")
     try:
@@ -69,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
         lockstep=lockstep,
         speedup="max" if lockstep else str(args.speedup),
         key_path=args.key,
+        method=args.method,
     )
     try:
         report = mission.run(stop, _progress if sys.stderr.isatty() else None)

@@ -36,6 +36,8 @@ from sim_bridge.mission.report import RobotFacts, RunFacts, report, trace
 from sim_bridge.mission.watch import Watch
 
 SIM_START_S = 60.0  # wall seconds for the sim's clock to reach the launcher
+# the ground station draws its plots as it stops: on a loaded machine that took over 10 s
+GCS_STOP_GRACE_S = 60.0
 RETRY_SOON = "#retry_period_init_ms=50;retry_period_max_ms=200"  # Zenoh endpoint options
 POLL_S = 0.1  # wall seconds between looks at the mission (and launcher faults)
 
@@ -66,8 +68,10 @@ class Mission:
         lockstep: bool = True,
         speedup: str = "max",
         key_path: Path | None = None,
+        method: str = "iabc",
     ) -> None:
         self.path, self.sc, self.out = scenario_path, sc, out
+        self.method = method
         self.lockstep, self.speedup = lockstep, speedup
         for sub in ("logs", "can"):
             (out / sub).mkdir(parents=True, exist_ok=True)
@@ -100,6 +104,7 @@ class Mission:
         suffix = "" if starts == 0 else f"-{starts + 1}"
         self._start(f"agent{rid}", "agent", "--scenario", str(self.path), "--id", str(rid),
                     "--connect", self.endpoint, "--key", str(self.key_path), "--autostart",
+                    "--method", self.method,
                     "--gcs", f"udpout:127.0.0.1:{self.mav_port}",
                     "--can-log", str(self.out / "can" / f"robot{rid}{suffix}.log"))  # fmt: skip
         self.robots[rid].exit_codes.append(None)
@@ -220,14 +225,17 @@ class Mission:
 
     def stop(self) -> None:
         """The agents first, and gone before the rest are told: the sim is still there for
-        their goodbye (thrusters off) and the launcher for their final status. None is
-        left behind."""
+        their goodbye (thrusters off) and the launcher for their final status. Then the
+        emulator and the sim, then the ground station, which writes its report and plots
+        as it goes. None is left behind."""
         gcs = self.procs.get("gcs")
         if gcs is not None and gcs.poll() is None:
             gcs.send_signal(signal.SIGCONT)  # a stopped process cannot take SIGTERM
         agents = [p for n, p in self.procs.items() if n.startswith("agent")]
         stop_processes(agents)
-        stop_processes([self.procs[n] for n in ("acoustic", "gcs", "sim") if n in self.procs])
+        stop_processes([self.procs[n] for n in ("acoustic", "sim") if n in self.procs])
+        if gcs is not None:  # its last work is the report and the plots: more grace for it
+            stop_processes([gcs], GCS_STOP_GRACE_S)
         for rid in self.robots:
             if f"agent{rid}" in self.procs:  # none were started if the sim was not
                 self._reap(rid)
@@ -242,6 +250,7 @@ class Mission:
         facts = RunFacts(
             wall_s=wall_s,
             mode="lockstep" if self.lockstep else f"speedup {self.speedup}",
+            method=self.method,
             processes={n: p.returncode for n, p in self.procs.items()},
             robots=self.robots,
             faults=sorted(self.faults + self._scenario_faults(), key=lambda f: f["at_s"]),

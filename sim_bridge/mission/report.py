@@ -41,6 +41,7 @@ class RobotFacts:
 class RunFacts:
     wall_s: float
     mode: str
+    method: str  # every agent's search method
     processes: dict[str, int | None]  # the last process of each name -> exit code
     robots: dict[int, RobotFacts]
     faults: list[dict[str, Any]]  # each launcher or scenario fault and what it did
@@ -188,6 +189,7 @@ def report(w: Watch, facts: RunFacts) -> dict[str, Any]:
         "wall_time_s": round(facts.wall_s, 3),
         "real_time_factor": round(w.t / facts.wall_s, 3) if facts.wall_s > 0 else None,
         "mode": facts.mode,
+        "method": facts.method,
         "robots": robots,
         "acoustic": {
             "outcomes": dict(sorted(outcomes.items())),

@@ -72,6 +72,8 @@ class Watch:
 
     def on_status(self, st: m.AgentStatus) -> None:
         self.status[st.id] = st
+        for t, _ in st.locks:  # a lock no modem carried (solo) is judged as LOCKED is
+            self._judge_lock(st.id, t, self._truth_at(st.id, t))
         self.stages[st.id].append((st.t, st.stage))
         self.ekf_track[st.id].t.append(st.t)
         self.ekf_track[st.id].xyz.append(st.position_m)
@@ -92,14 +94,25 @@ class Watch:
             return
         if not isinstance(frame, Locked):
             return
-        # judged where the robot truly is: the position it reports is its EKF's estimate
         where = self.truth.get(tx.src)
+        self._judge_lock(frame.src, tx.t, None if where is None else where.position_m)
+
+    def _judge_lock(self, robot: int, t: float, where: tuple[float, float, float] | None) -> None:
+        """Judged where the robot truly was (what it reports is its EKF's estimate)."""
         if where is None:
             return
         reach = radius_for(self.sc.signal.lock, self.sc.signal) + LOCK_MARGIN_M
         for k, target in enumerate(self.sc.targets):
-            if k not in self.locked_at and math.dist(where.position_m, target.position_m) <= reach:
-                self.locked_at[k] = (tx.t, frame.src)
+            if k not in self.locked_at and math.dist(where, target.position_m) <= reach:
+                self.locked_at[k] = (t, robot)
+
+    def _truth_at(self, robot: int, t: float) -> tuple[float, float, float] | None:
+        """The robot's true position in the kept track nearest to time t."""
+        track = self.truth_track.get(robot)
+        if track is None or not track.t:
+            return None
+        i = min(range(len(track.t)), key=lambda j: abs(track.t[j] - t))
+        return track.xyz[i]
 
     @property
     def all_locked(self) -> bool:

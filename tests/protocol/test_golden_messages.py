@@ -90,8 +90,9 @@ GOLDEN = [
             m.AgentCounters(can=m.CanCounts(sent=3), modem=m.ModemCounts(rejects={"auth": 2})),
             (1.0, 2.0, 3.0),
             0.5,
+            ((12.5, (4.0, 5.0, 6.0)),),
         ),
-        b"\x97"
+        b"\x98"
         + f(2.0)
         + b"\x01\x03"
         # loops: a map of one, "fast" -> LoopFigures, an array of 9
@@ -107,7 +108,8 @@ GOLDEN = [
         + b"\x95\x00\x00\x00\x00\x00" * 2  # failsafe_tripped, failsafe_cleared
         + b"\x00\x00"  # control_invalid, stall_watchdog
         + (b"\x93" + floats(1.0, 2.0, 3.0))
-        + f(0.5),
+        + f(0.5)
+        + (b"\x91\x92" + f(12.5) + b"\x93" + floats(4.0, 5.0, 6.0)),  # locks: one
     ),
     (
         m.SimStats(3.0, 150, 2.5, {"1": {"can_received": 10}}, 4, [2]),

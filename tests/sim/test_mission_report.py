@@ -37,7 +37,7 @@ def one_robot_report(status: m.AgentCounters, earlier: m.AgentCounters | None = 
     facts = RobotFacts([0], [])
     if earlier is not None:
         facts.earlier = earlier
-    return report(w, RunFacts(20.0, "lockstep", {}, {1: facts}, [], None))["robots"]["1"]
+    return report(w, RunFacts(20.0, "lockstep", "iabc", {}, {1: facts}, [], None))["robots"]["1"]
 
 
 def test_the_typed_status_lands_under_the_report_keys():
@@ -97,7 +97,9 @@ def test_a_restarted_robot_sums_its_processes_field_by_field():
 
 def test_a_robot_never_heard_reports_zeros():
     w = Watch(parse_scenario(ONE_ROBOT, "one.toml"), default_key())
-    rep = report(w, RunFacts(1.0, "lockstep", {}, {1: RobotFacts()}, [], None))["robots"]["1"]
+    rep = report(w, RunFacts(1.0, "lockstep", "iabc", {}, {1: RobotFacts()}, [], None))["robots"][
+        "1"
+    ]
     assert rep["failsafes"] == dict.fromkeys(m.FailsafeCounts.__struct_fields__, 0)
     assert rep["can"]["sent_by_agent"] == 0 and rep["final_stage"] is None
 

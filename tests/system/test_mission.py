@@ -67,6 +67,7 @@ def test_mission_runs_every_process_and_reports_the_lock(tmp_path):
         (["--key", "{tmp}/no.key", "--out", "{tmp}"], "cannot read key file"),
         (["--out", "/proc/no/such"], "--out /proc/no/such: cannot make the directory"),
         (["--lockstep", "--speedup", "2", "--out", "{tmp}"], "not allowed with argument"),
+        (["--method", "nope", "--out", "{tmp}"], "--method: "),
     ],
 )
 def test_bad_input_is_one_line_and_status_2(tmp_path, flags, says):
@@ -123,3 +124,19 @@ def test_a_sim_that_does_not_start_is_an_error_naming_its_log(tmp_path, monkeypa
         mission.run(threading.Event())
     assert list(mission.procs) == ["sim"]  # nothing else was started for it
     assert mission.procs["sim"].returncode == 2
+
+
+def test_a_solo_mission_runs_every_agent_with_its_modem_off(tmp_path):
+    sc = tmp_path / "near.toml"
+    sc.write_text(NEAR)
+    out = tmp_path / "mission"
+    r = subprocess.run(
+        [sys.executable, "-m", "asr_swarm", "mission", "--scenario", str(sc), "--out", str(out),
+         "--method", "solo"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["method"] == "solo" and report["all_locked"]
+    assert report["robots"]["1"]["counters"]["modem_frames_sent"] == 0
+    assert_all_exited_cleanly(report, out)
