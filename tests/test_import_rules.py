@@ -22,7 +22,12 @@ ALLOWED = {
         "protocol",
         "protocol.transport",
     },
-    "sim_bridge.mission": {"sim_bridge.mission", "protocol", "protocol.transport"},
+    "sim_bridge.mission": {
+        "sim_bridge.mission",
+        "firmware_py",  # the search methods' names, to refuse a bad --method up front
+        "protocol",
+        "protocol.transport",
+    },
     "sim_bridge.study": {
         "sim_bridge.study",
         "sim_bridge.acoustic",
