@@ -114,13 +114,16 @@ class ModemPlan:
             return 0.0
         return self.cycle_s * (2.0 if self.spec.mac == "aloha" else 1.0)
 
+    def slot_begin(self, slot: int, t: float) -> float:
+        """When ``slot`` begins in the cycle that holds time t."""
+        return math.floor(t / self.cycle_s) * self.cycle_s + slot * self.slot_s
+
     def tdma_start(self, slot: int, now: float, airtime_s: float, reach_s: float) -> float:
         """The earliest time from ``now`` at which a frame of ``airtime_s`` can go in
         ``slot`` and have arrived ``reach_s`` later, before the slot ends."""
-        period = self.cycle_s
-        begin = math.floor(now / period) * period + slot * self.slot_s
+        begin = self.slot_begin(slot, now)
         if now < begin - 1e-9:
             return begin
         if now + airtime_s + reach_s <= begin + self.slot_s + 1e-9:
             return now
-        return begin + period
+        return begin + self.cycle_s

@@ -59,12 +59,9 @@ class SlotPacer:
         self.plan, self.slot = plan, slot
         self._last = -math.inf
 
-    def _begin(self, t: float) -> float:
-        cycle = self.plan.cycle_s
-        return math.floor(t / cycle) * cycle + self.slot * self.plan.slot_s
-
     def open(self, t: float, nbytes: int) -> bool:
-        begin, p = self._begin(t), self.plan
+        p = self.plan
+        begin = p.slot_begin(self.slot, t)
         end = t + p.spec.airtime_s(nbytes) + p.reach_s
         return begin <= t and end <= begin + p.slot_s and self._last < begin
 
