@@ -9,6 +9,7 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
+from firmware_py.search import VARIANTS
 from sim_bridge.study import stats
 from sim_bridge.study.run import RunResult
 
@@ -24,15 +25,15 @@ DISPLAY_NAMES = {
     "levy": "Lévy walk + I-ABC",
     "solo": "Solo (modem off)",
 }
-# a method switched to the signal-model pre-screen or off it (abc+prescreen)
-SWITCHES = {"+prescreen": " + pre-screen", "+noprescreen": " without pre-screen"}
+# a method switched to the signal-model pre-screen or off it (VARIANTS: abc+prescreen)
+SHOWN = {True: " + pre-screen", False: " without pre-screen"}
 
 
 def display_name(method: str) -> str:
     """The name a table or figure shows for a method."""
-    for suffix, shown in SWITCHES.items():
+    for suffix, on in VARIANTS.items():
         if method.endswith(suffix):
-            return display_name(method.removesuffix(suffix)) + shown
+            return display_name(method.removesuffix(suffix)) + SHOWN[on]
     return DISPLAY_NAMES.get(method, method)
 
 

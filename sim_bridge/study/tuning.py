@@ -23,6 +23,7 @@ from typing import Any, Literal
 
 import msgspec
 
+from firmware_py.search import VARIANTS
 from protocol.errors import InputError
 from protocol.scenario import Scenario, SearchParams
 from sim_bridge.study.engine import Engine
@@ -32,9 +33,6 @@ from sim_bridge.study.run import RunOptions, run_one
 Kind = Literal["float", "int"]
 Dim = tuple[str, Kind, float, float]  # a SearchParams field, its kind and its bounds, inclusive
 
-# a method name may end in a pre-screen switch ("abc+prescreen"): its space gains the
-# pre-screen's draws, or loses them
-VARIANTS = {"+prescreen": True, "+noprescreen": False}
 
 _CAPTURE: list[Dim] = [  # what every capture method has
     ("abc_step_m", "float", 2.0, 12.0),
