@@ -85,9 +85,8 @@ def _tiers(comm_m: float) -> dict[str, float]:
     }
 
 
-def _spec(name: str) -> dict[str, object]:
-    """The robots' figures for the modem ``name``, as keywords of a profile."""
-    spec = MODEMS[name]
+def _datasheet(spec: ModemSpec) -> dict[str, object]:
+    """The robots' figures for a modem, as keywords of a profile."""
     return {f.name: getattr(spec, f.name) for f in dataclasses.fields(ModemSpec)}
 
 
@@ -97,7 +96,7 @@ PROFILES: dict[str, ModemProfile] = {
     p.name: calibrated(p)
     for p in (
         ModemProfile(
-            **_spec("ideal"),
+            **_datasheet(MODEMS["ideal"]),
             centre_khz=25.0,
             bandwidth_khz=5.0,
             source_level_db=0.0,
@@ -109,7 +108,7 @@ PROFILES: dict[str, ModemProfile] = {
             ),
         ),
         ModemProfile(
-            **_spec("micron"),
+            **_datasheet(MODEMS["micron"]),
             centre_khz=22.0,
             bandwidth_khz=4.0,
             source_level_db=169.0,
@@ -124,7 +123,7 @@ PROFILES: dict[str, ModemProfile] = {
             ),
         ),
         ModemProfile(
-            **_spec("micromodem-rate0"),
+            **_datasheet(MODEMS["micromodem-rate0"]),
             centre_khz=25.0,
             bandwidth_khz=4.0,
             source_level_db=185.0,
@@ -138,7 +137,7 @@ PROFILES: dict[str, ModemProfile] = {
             ),
         ),
         ModemProfile(
-            **_spec("micromodem-psk6"),
+            **_datasheet(MODEMS["micromodem-psk6"]),
             centre_khz=25.0,
             bandwidth_khz=5.0,
             source_level_db=185.0,
@@ -152,7 +151,7 @@ PROFILES: dict[str, ModemProfile] = {
             ),
         ),
         ModemProfile(
-            **_spec("nanomodem"),
+            **_datasheet(MODEMS["nanomodem"]),
             centre_khz=28.0,
             bandwidth_khz=8.0,
             source_level_db=168.0,
@@ -167,7 +166,7 @@ PROFILES: dict[str, ModemProfile] = {
             ),
         ),
         ModemProfile(
-            **_spec("s2c"),
+            **_datasheet(MODEMS["s2c"]),
             centre_khz=26.0,
             bandwidth_khz=16.0,
             source_level_db=185.0,
@@ -196,9 +195,7 @@ def profile_for(acoustic: Acoustic | None) -> ModemProfile:
     if acoustic is None:
         return PROFILES["ideal"]
     spec = modem_for(acoustic)  # the datasheet's overrides, as the robots apply them
-    changes: dict[str, object] = {
-        f.name: getattr(spec, f.name) for f in dataclasses.fields(ModemSpec)
-    }
+    changes = _datasheet(spec)
     changes.update(
         (name, value)
         for name, value in (("loss", acoustic.loss), ("sound_speed_m_s", acoustic.sound_speed_m_s))
