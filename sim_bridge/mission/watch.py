@@ -11,6 +11,7 @@ where the targets and the robots are.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
@@ -47,6 +48,7 @@ class Watch:
     acoustic: m.AcousticStats | None = None
     sim: m.SimStats | None = None
     locked_at: dict[int, tuple[float, int]] = field(default_factory=dict)  # target -> (t, by)
+    _locks_judged: set[tuple[int, float]] = field(default_factory=set, init=False)
 
     def end(self) -> None:
         """The mission is over: sim time and the robots' truth stop here, while the
@@ -72,8 +74,12 @@ class Watch:
 
     def on_status(self, st: m.AgentStatus) -> None:
         self.status[st.id] = st
-        for t, _ in st.locks:  # a lock no modem carried (solo) is judged as LOCKED is
-            self._judge_lock(st.id, t, self._truth_at(st.id, t))
+        # a lock no modem carried (solo) is judged as LOCKED is, once (by its robot and
+        # time, which also tells a restarted agent's new locks from its old ones)
+        for t, _ in st.locks:
+            if (st.id, t) not in self._locks_judged:
+                self._locks_judged.add((st.id, t))
+                self._judge_lock(st.id, t, self._truth_at(st.id, t))
         self.stages[st.id].append((st.t, st.stage))
         self.ekf_track[st.id].t.append(st.t)
         self.ekf_track[st.id].xyz.append(st.position_m)
@@ -111,7 +117,9 @@ class Watch:
         track = self.truth_track.get(robot)
         if track is None or not track.t:
             return None
-        i = min(range(len(track.t)), key=lambda j: abs(track.t[j] - t))
+        i = bisect.bisect_left(track.t, t)  # the track's times only grow
+        if i == len(track.t) or (i > 0 and t - track.t[i - 1] <= track.t[i] - t):
+            i -= 1
         return track.xyz[i]
 
     @property

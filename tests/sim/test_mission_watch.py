@@ -27,3 +27,31 @@ def test_time_and_truth_stop_at_the_end_while_final_counters_still_come():
     counters = m.AgentCounters(can=m.CanCounts(sent=400))
     w.on_status(m.AgentStatus(1.5, 1, 1, {}, counters, (12.0, 50.0, 20.0), 0.1))
     assert w.status[1].counters.can.sent == 400
+
+
+def _watch_with_a_pass_by_the_target() -> Watch:
+    """Robot 1's truth: far, then 1 m from the target (42, 53, 10) at 0.5 s, then far."""
+    w = Watch(parse_scenario(ONE_ROBOT, "one.toml"), default_key())
+    for t, p in ((0.0, (10.0, 50.0, 20.0)), (0.5, (42.0, 53.0, 11.0)), (1.0, (60.0, 50.0, 20.0))):
+        w.on_truth(m.Truth(t, 1, p, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0))
+    return w
+
+
+def status_with_locks(t: float, *locks: float) -> m.AgentStatus:
+    return m.AgentStatus(
+        t, 1, 1, {}, m.AgentCounters(), locks=tuple((x, (0.0,) * 3) for x in locks)
+    )
+
+
+def test_a_lock_in_the_status_is_judged_where_the_robot_truly_was_then():
+    w = _watch_with_a_pass_by_the_target()
+    w.on_status(status_with_locks(2.0, 0.6))  # nearest truth: 0.5 s, 1 m from the target
+    assert w.locked_at == {0: (0.6, 1)} and w.all_locked
+    w.on_status(status_with_locks(3.0, 0.6))  # the same lock again: nothing changes
+    assert w.locked_at == {0: (0.6, 1)}
+
+
+def test_a_lock_made_where_no_target_is_does_not_count():
+    w = _watch_with_a_pass_by_the_target()
+    w.on_status(status_with_locks(2.0, 0.9, 5.0))  # nearest truth: 1.0 s, and the last one
+    assert w.locked_at == {} and not w.all_locked
