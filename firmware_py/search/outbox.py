@@ -12,7 +12,9 @@ the most valuable fresh one, not the oldest:
   priority of Goby's queues);
 - a turn comes when the ``Pacer`` says (schedule.py): the start of the robot's own slot
   under TDMA, else once per its share of the channel. With no airtime to share (no
-  pacer) every message goes at once, in the order it was made.
+  pacer) every message goes at once, in the order it was made;
+- a STATUS and a SHARE that both wait go together as one STATUS_SHARE where it fits the
+  turn: one turn, one preamble and one header for both facts.
 """
 
 from __future__ import annotations
@@ -59,7 +61,7 @@ class Outbox:
         self.pacer, self.rules = pacer, rules  # no pacer: no airtime to share
         self._waiting: dict[Hashable, _Waiting] = {}  # insertion order: the order made
         self._last_sent: dict[type[ac.Message], float] = {}
-        self.counts: Counter[str] = Counter()  # superseded, expired
+        self.counts: Counter[str] = Counter()  # superseded, expired, bundled
 
     def put(self, t: float, cls: type[ac.Message], fields: dict[str, Any]) -> None:
         key = (cls, fields.get("target"))
@@ -79,14 +81,27 @@ class Outbox:
             self.counts["expired"] += 1
         # the most valuable message that may go now (under TDMA, late in the slot, a
         # shorter one may still fit where the best does not)
-        for key in sorted(self._waiting, key=lambda k: -self._value(self._waiting[k], t)):
+        ranked = sorted(self._waiting, key=lambda k: -self._value(self._waiting[k], t))
+        for key in ranked:
             w = self._waiting[key]
+            partner = _partner(w.cls, ranked, self._waiting)
+            if partner is not None and self.pacer.open(t, ac.SIZES[ac.StatusShare]):
+                return [self._go(t, key, partner)]
             if self.pacer.open(t, ac.SIZES[w.cls]):
-                del self._waiting[key]
-                self._last_sent[w.cls] = t
-                self.pacer.sent(t)
-                return [(w.cls, w.fields)]
+                return [self._go(t, key)]
         return []
+
+    def _go(self, t: float, *keys: Hashable) -> tuple[type[ac.Message], dict[str, Any]]:
+        """Send the messages waiting under ``keys``: one, or a STATUS and a SHARE bundled."""
+        sent = {w.cls: w.fields for w in (self._waiting.pop(k) for k in keys)}
+        for cls in sent:
+            self._last_sent[cls] = t
+        self.pacer.sent(t)  # type: ignore[union-attr]
+        if len(sent) == 1:
+            return next(iter(sent.items()))
+        self.counts["bundled"] += 1
+        share, status = sent[ac.Share], sent[ac.Status]
+        return ac.StatusShare, {**share, **status, "share_position": share["position"]}
 
     def _value(self, w: _Waiting, t: float) -> float:
         rule = self.rules[w.cls]
@@ -95,3 +110,12 @@ class Outbox:
 
     def __len__(self) -> int:
         return len(self._waiting)
+
+
+_PARTNER = {ac.Status: ac.Share, ac.Share: ac.Status}  # the types a STATUS_SHARE carries
+
+
+def _partner(cls: type[ac.Message], ranked: list[Hashable], waiting: dict) -> Hashable | None:
+    """The key of the most valuable waiting message that may go with one of ``cls``."""
+    other = _PARTNER.get(cls)
+    return next((k for k in ranked if waiting[k].cls is other), None)

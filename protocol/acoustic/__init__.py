@@ -29,6 +29,7 @@ from protocol.acoustic.messages import (
     Stage,
     Status,
     StatusFlag,
+    StatusShare,
     TargetRef,
 )
 
@@ -58,6 +59,7 @@ __all__ = [
     "Stage",
     "Status",
     "StatusFlag",
+    "StatusShare",
     "TargetRef",
     "decode",
     "encode",

@@ -112,7 +112,36 @@ class Locked(msgspec.Struct, frozen=True):
     intensity: float
 
 
-Message = Status | Notice | Bid | Award | Share | Locked
+class StatusShare(msgspec.Struct, frozen=True):
+    """A STATUS and a SHARE of the same sender in one frame: on a slow modem one frame a
+    slot goes, and the two facts a capturing robot sends most often then share one turn,
+    one preamble and one header. ``share_position`` is the SHARE's ``position``;
+    ``status()`` and ``share()`` give the two messages it carries, with its ``seq``."""
+
+    src: int
+    seq: int
+    position: tuple[float, float, float]
+    stage: Stage
+    flags: StatusFlag
+    locks: int
+    target: TargetRef
+    iteration: int
+    share_position: tuple[float, float, float]
+    fitness: float
+    trials: int
+    source: int = 0
+
+    def status(self) -> Status:
+        return Status(self.src, self.seq, self.position, self.stage, self.flags, self.locks)
+
+    def share(self) -> Share:
+        return Share(
+            self.src, self.seq, self.target, self.iteration, self.share_position,
+            self.fitness, self.trials, self.source,
+        )  # fmt: skip
+
+
+Message = Status | Notice | Bid | Award | Share | Locked | StatusShare
 
 
 # The field specs, declared once; senders clamp (or wrap) values with them.
@@ -121,14 +150,18 @@ def robot_id(name: str) -> UInt:
     return UInt(name, 8, 1, 254)
 
 
-POSITION = Group(
-    "position",
-    (
-        Scaled("x", -50.0, 1000.0, 0.1),
-        Scaled("y", -50.0, 1000.0, 0.1),
-        Scaled("z", -10.0, 500.0, 0.1),
-    ),
-)
+def _position(name: str) -> Group:
+    return Group(
+        name,
+        (
+            Scaled("x", -50.0, 1000.0, 0.1),
+            Scaled("y", -50.0, 1000.0, 0.1),
+            Scaled("z", -10.0, 500.0, 0.1),
+        ),
+    )
+
+
+POSITION = _position("position")
 TARGET_NUMBER = UInt("number", 4)  # the owner's own counter of the targets it noticed
 TARGET = Group("target", (robot_id("owner"), TARGET_NUMBER), make=TargetRef)
 INTENSITY = Scaled("intensity", 0.0, 655.35, 0.01)
@@ -152,13 +185,15 @@ class Schema:
     fields: tuple[Field, ...]
 
 
+_STATUS = (POSITION, Enumerated("stage", Stage, 3), Flags("flags", StatusFlag, 5), LOCKS)
+_SHARE = (TARGET, ITERATION, POSITION, FITNESS, TRIALS, SOURCE)
+
 SCHEMAS: tuple[Schema, ...] = (
-    Schema(
-        1, Status, (POSITION, Enumerated("stage", Stage, 3), Flags("flags", StatusFlag, 5), LOCKS)
-    ),
+    Schema(1, Status, _STATUS),
     Schema(2, Notice, (TARGET, POSITION, INTENSITY)),
     Schema(3, Bid, (TARGET, COST)),
     Schema(4, Award, (TARGET, POSITION, Repeated("members", robot_id("id"), 8))),
-    Schema(5, Share, (TARGET, ITERATION, POSITION, FITNESS, TRIALS, SOURCE)),
+    Schema(5, Share, _SHARE),
     Schema(6, Locked, (TARGET, POSITION, INTENSITY)),
+    Schema(7, StatusShare, (*_STATUS, *_SHARE[:2], _position("share_position"), *_SHARE[3:])),
 )

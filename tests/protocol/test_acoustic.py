@@ -32,6 +32,7 @@ from protocol.acoustic import (
     Stage,
     Status,
     StatusFlag,
+    StatusShare,
     TargetRef,
     decode,
     encode,
@@ -62,6 +63,7 @@ SAMPLES = [
     Award(3, 9, T, P, (1, 2, 254)),
     Share(4, 17, T, 9, P, 645.35, 15),
     Locked(254, 3, T, P, 0.0),
+    StatusShare(5, 4, P, Stage.CAPTURE, StatusFlag.ARMED, 3, T, 200, (1.0, 2.0, 3.0), 4.5, 2, 6),
 ]
 
 
@@ -203,6 +205,7 @@ def test_sizes() -> None:
         "Award": 24,
         "Share": 20,
         "Locked": 18,
+        "StatusShare": 27,
     }
     assert SIZES[Status] <= 16
     assert max(SIZES.values()) <= MAX_FRAME_BYTES == 32
@@ -320,13 +323,13 @@ def test_reasons_for_damaged_frames() -> None:
     assert reason_of(frame[:-4] + bytes(4)) == Reason.AUTH
     assert reason_of(b"") == Reason.SHORT
     assert reason_of(frame[:12]) == Reason.SHORT
-    assert reason_of(frame + bytes(10)) == Reason.LONG
+    assert reason_of(frame + bytes(max(SIZES.values()) + 1 - len(frame))) == Reason.LONG
 
 
 def test_version_and_type_are_checked_after_the_tag() -> None:
     for version in (0, 2, 7):
         assert reason_of(seal(status_body(version=version))) == Reason.VERSION
-    for type_id in (0, 7, 8, 15):
+    for type_id in (0, 8, 15):
         assert reason_of(seal(status_body(type_id=type_id))) == Reason.TYPE
 
 

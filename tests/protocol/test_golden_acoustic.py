@@ -22,6 +22,7 @@ from protocol.acoustic import (
     Stage,
     Status,
     StatusFlag,
+    StatusShare,
     TargetRef,
     decode,
     encode,
@@ -137,6 +138,44 @@ GOLDEN = [
         Locked(2, 9, TARGET, (42.0, 53.0, 10.0), 7.5),
         frame(6, 2, 9, [*TARGET_BITS, (14, 920), (14, 1030), (13, 200), (16, 750)]),
         18,
+    ),
+    (
+        StatusShare(
+            6,
+            10,
+            (12.3, -4.5, 67.8),
+            Stage.CAPTURE,
+            StatusFlag.ARMED,
+            1,
+            TARGET,
+            17,
+            (51.2, 52.3, 10.0),
+            12.34,
+            5,
+            source=2,
+        ),
+        frame(
+            7,
+            6,
+            10,
+            [
+                (14, 623),
+                (14, 455),
+                (13, 778),
+                (3, 3),
+                (5, 1),
+                (4, 1),  # the STATUS part
+                *TARGET_BITS,
+                (8, 17),
+                (14, 1012),
+                (14, 1023),
+                (13, 200),  # the SHARE part
+                (16, 2234),
+                (4, 5),
+                (8, 2),
+            ],
+        ),
+        27,  # 165 bits + 3 padding
     ),
 ]
 IDS = [f"{type(msg).__name__}-{msg.seq}" for msg, _, _ in GOLDEN]
