@@ -7,6 +7,8 @@ auctioneer waiting for bids or a member on its way to an alliance's target; SEAR
 The brain is the stage machine: it senses, walks, searches and locks, and composes the
 alliance protocol (``alliance.py``: notices, bids, awards, recruiting), whose changes
 move it between stages. SHARE frames from robots the leader did not name are ignored.
+A cruising robot that hears a NOTICE leaves that target's sphere to its alliance: the
+cells within the notice radius join its memory (where the cruise shares memory at all).
 Frames are idempotent: a duplicate (same source and sequence within DEDUP_S) is
 dropped, and LOCKED ends an alliance whoever sent it.
 """
@@ -97,7 +99,7 @@ class Brain:
         self._capture_factory = capture_factory
 
         self.flag = RobotFlag.CRUISING
-        value = float(np.linalg.norm(config.world_size_m))  # V: every bid profits
+        value = self.prm.bid_reach_m or float(np.linalg.norm(config.world_size_m))  # V
         self.alliances = AllianceProtocol(
             self.id, self.prm, value, self.notice_radius, self._send, self._event
         )
@@ -377,6 +379,10 @@ class Brain:
         if self.cruise.shares_memory:  # the paper's walk remembers only its own cells
             self.memory.add_sensed(p, self._sensed_radius)
 
+    def _on_status_share(self, msg: ac.StatusShare, t: float) -> None:
+        self._on_status(msg.status(), t)
+        self._on_share(msg.share(), t)
+
     def _remember(self, p: Vec) -> None:
         cell = self.memory.cell(p)
         if cell != self._last_cell:  # the sensed sphere only changes with the cell
@@ -388,6 +394,9 @@ class Brain:
         if self._residual(pos, msg.intensity) <= self.signal.notice and msg.intensity > 0:
             return  # a target already locked (maybe the sender missed its LOCKED)
         self._follow(self.alliances.on_notice(msg, self._position, t), t)
+        if self.cruise.shares_memory and self.alliances.current != ref_of(msg.target):
+            # an alliance has that target: the cruise looks elsewhere, not at its glow
+            self.memory.add_sensed(pos, self.notice_radius)
 
     def _on_bid(self, msg: ac.Bid, t: float) -> None:
         self.alliances.on_bid(msg, t)
@@ -456,4 +465,5 @@ _HANDLERS = {
     ac.Award: Brain._on_award,
     ac.Share: Brain._on_share,
     ac.Locked: Brain._on_locked,
+    ac.StatusShare: Brain._on_status_share,
 }

@@ -171,6 +171,9 @@ class SearchParams(_Table):
     bid_window_s: float = 3.0
     award_wait_s: float = 12.0  # a bidder that hears no award by then forgets the auction
     award_repeats: int = 2  # the leader sends AWARD this many extra times, against loss
+    # V of the auction: a robot farther than this from a NOTICE would lose by joining
+    # (profit V - C < 0) and does not bid. Unset: the world's diagonal, everyone bids.
+    bid_reach_m: float | None = None
     # capture (III-C)
     # Eq. 10: the box one step reaches. Its half-width adapts to the reading: a fraction
     # of the distance that S implies (Eq. 1 inverted), within these bounds.

@@ -37,13 +37,14 @@ Dim = tuple[str, Kind, float, float]  # a SearchParams field, its kind and its b
 _CAPTURE: list[Dim] = [  # what every capture method has
     ("abc_step_m", "float", 2.0, 12.0),
     ("abc_step_fraction", "float", 0.2, 1.0),  # the adaptive step's share of the distance
-    ("alliance_size", "int", 2, 5),
+    ("alliance_size", "int", 1, 5),  # 1: the noticer captures alone, the others cruise on
+    ("bid_reach_m", "float", 5.0, 150.0),  # V: who is near enough to be worth recruiting
 ]
 _LIMIT: list[Dim] = [("limit", "int", 2, 20)]
 _CANDIDATES: list[Dim] = [("abc_candidates", "int", 2, 16)]  # the pre-screen's draws
 _PSO: list[Dim] = [("pso_inertia", "float", 0.4, 0.9), ("pso_acceleration", "float", 1.0, 2.0)]
 _IABC: list[Dim] = [*_CAPTURE, *_LIMIT, *_CANDIDATES]
-_STEP, _ALLIANCE = _CAPTURE[0], _CAPTURE[2]
+_STEP, _ALLIANCE, _REACH = _CAPTURE[0], _CAPTURE[2], _CAPTURE[3]
 
 # method (without a VARIANTS suffix) -> the fields tuned for it; a method not named gets
 # SHARED. Each lists what its capture reads: the pre-screen's draws only where it is on
@@ -51,11 +52,11 @@ _STEP, _ALLIANCE = _CAPTURE[0], _CAPTURE[2]
 # step's fraction except for iabc-paper, whose one-step box is fixed.
 SPACES: dict[str, list[Dim]] = {
     "iabc": _IABC,
-    "iabc-paper": [_STEP, _ALLIANCE, *_LIMIT],
+    "iabc-paper": [_STEP, _ALLIANCE, _REACH, *_LIMIT],
     "abc": [*_CAPTURE, *_LIMIT],
     "pso": [*_CAPTURE, *_PSO],
     "homing": [*_CAPTURE, *_CANDIDATES],
-    "bayes": [_STEP, _ALLIANCE],  # its own knobs join when they exist
+    "bayes": [_STEP, _ALLIANCE, _REACH],  # its own knobs join when they exist
     # iabc's capture under another cruise, or without the modem; the lawnmower's lanes
     # have no step to tune, the Levy walk's steps scale with step_min_m
     "lawnmower": _IABC,

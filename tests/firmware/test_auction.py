@@ -92,6 +92,28 @@ def test_single_notice_forms_an_alliance_of_three():
     assert net.brains[4].flag is RobotFlag.CRUISING
 
 
+def test_robots_beyond_the_bid_reach_do_not_bid_and_cruise_out_of_the_claimed_sphere():
+    net = Net(PAPER_ROBOTS, bid_reach_m=60.0)  # V = 60 m: a robot farther would lose
+    net.step({1: 4.0})
+    net.run(5.0)
+    assert {src for _, src, _ in net.of_type(Bid)} == {5}  # 57 m away; the next is 71 m
+    (_, _, award), *_ = awards(net)
+    assert award.members == (1, 5)
+    radius = net.brains[4].notice_radius
+    assert radius == pytest.approx(29.4, abs=0.1)
+    for i in set(PAPER_ROBOTS) - set(award.members):  # cruising on: the sphere is remembered
+        memory = net.brains[i].memory
+        assert PAPER_ROBOTS[1] in memory
+        assert (PAPER_ROBOTS[1][0] + 0.8 * radius, PAPER_ROBOTS[1][1], PAPER_ROBOTS[1][2]) in memory
+
+
+def test_the_papers_walk_keeps_no_claimed_sphere_in_its_memory():
+    net = Net({1: T1, 4: PAPER_ROBOTS[4]}, method="iabc-paper")
+    net.step({1: 4.0})
+    net.run(1.0)
+    assert T1 not in net.brains[4].memory  # its L holds only its own positions (III-A)
+
+
 def test_two_robots_noticing_one_target_at_once_make_one_alliance():
     net = Net(NEAR)
     net.step({1: 4.0, 2: 6.0})  # both notice in the same step; 2 reads more

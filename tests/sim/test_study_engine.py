@@ -248,7 +248,9 @@ def test_every_space_names_search_params_fields_of_its_kind():
         for name, kind, low, high in dims:
             assert hasattr(defaults, name), (method, name)
             assert kind == ("int" if name in ints else "float"), (method, name)
-            assert isinstance(getattr(defaults, name), int | None if kind == "int" else float)
+            assert isinstance(
+                getattr(defaults, name), int | None if kind == "int" else float | None
+            )
             assert low < high, (method, name)
 
 
@@ -258,7 +260,7 @@ def test_space_for_applies_the_prescreen_suffix():
     assert names("iabc+prescreen") == names("iabc")  # it has the draws already
     assert names("iabc+noprescreen") == [n for n in names("iabc") if n != "abc_candidates"]
     assert names("no-such-method") == [d[0] for d in SHARED]
-    assert names("bayes") == ["abc_step_m", "alliance_size"]
+    assert names("bayes") == ["abc_step_m", "alliance_size", "bid_reach_m"]
     assert "limit" in names("iabc") and "pso_inertia" in names("pso")
     assert "abc_step_fraction" not in names("iabc-paper")  # its one-step box is fixed
     assert "step_min_m" in names("levy") and "step_min_m" not in names("lawnmower")
