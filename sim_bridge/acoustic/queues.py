@@ -6,7 +6,8 @@ type 4 bits; protocol/acoustic/codec.py), so nothing is decoded.
 
 - The next frame is the head of the non-empty sub-queue with the highest priority (ties:
   the one queued first). Goby's priority grows with the time since a queue last sent;
-  here it is a fixed order, LOCKED > AWARD > NOTICE > BID > SHARE > STATUS by default.
+  here it is a fixed order, LOCKED > AWARD > NOTICE > BID > SHARE = STATUS_SHARE > STATUS
+  by default.
 - ``newest_first``: that type sends its newest frame first (a stack), else the oldest.
 - ``max_len``: when a push overflows a sub-queue, Goby's rule drops one: the oldest if
   newest_first, else the frame just pushed (Queue::push_message).
@@ -22,7 +23,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
-STATUS, NOTICE, BID, AWARD, SHARE, LOCKED = 1, 2, 3, 4, 5, 6
+from protocol import acoustic as ac
+
+_TYPE = {s.cls: s.type_id for s in ac.SCHEMAS}  # the 4-bit numbers, from the codec's table
+STATUS, NOTICE, BID, AWARD, SHARE, LOCKED, STATUS_SHARE = (
+    _TYPE[c] for c in (ac.Status, ac.Notice, ac.Bid, ac.Award, ac.Share, ac.Locked, ac.StatusShare)
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -42,6 +48,7 @@ DEFAULT_RULES: Mapping[int, QueueRule] = MappingProxyType(
         NOTICE: QueueRule(priority=4, ttl_s=60.0, max_len=4),
         BID: QueueRule(priority=3, ttl_s=12.0, max_len=4),
         SHARE: QueueRule(priority=2, ttl_s=60.0, max_len=2, newest_first=True),
+        STATUS_SHARE: QueueRule(priority=2, ttl_s=60.0, max_len=2, newest_first=True),  # a SHARE
         STATUS: QueueRule(priority=1, ttl_s=10.0, max_len=1, newest_first=True),
     }
 )

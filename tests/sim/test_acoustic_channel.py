@@ -34,7 +34,16 @@ from sim_bridge.acoustic.link_budget import (
     noise_psd_db,
     thorp_db_per_km,
 )
-from sim_bridge.acoustic.queues import AWARD, BID, DEFAULT_RULES, LOCKED, NOTICE, SHARE, STATUS
+from sim_bridge.acoustic.queues import (
+    AWARD,
+    BID,
+    DEFAULT_RULES,
+    LOCKED,
+    NOTICE,
+    SHARE,
+    STATUS,
+    STATUS_SHARE,
+)
 from sim_bridge.world.water import sound_speed_mackenzie
 
 WORLD = World(size_m=(1000.0, 1000.0, 100.0))
@@ -241,10 +250,10 @@ def test_same_seed_same_outcome():
 def test_queue_sends_by_priority():
     ch = channel()
     ch.send(0.0, 1, frame(STATUS, 0))  # on the air at once
-    for kind in (STATUS, SHARE, BID, NOTICE, AWARD, LOCKED):
+    for kind in (STATUS, SHARE, BID, NOTICE, AWARD, LOCKED, STATUS_SHARE):
         ch.send(0.1, 1, frame(kind, 10 + kind))
     kinds = [frame_type(d.frame) for d in drain(ch)]
-    assert kinds == [STATUS, LOCKED, AWARD, NOTICE, BID, SHARE]
+    assert kinds == [STATUS, LOCKED, AWARD, NOTICE, BID, SHARE, STATUS_SHARE]  # ties: first in
     assert ch.stats()[(1, 2)]["expired"] == 1  # the queued STATUS outlived its 10 s
 
 
