@@ -15,6 +15,9 @@ every ``award_wait_s``. A bidder that hears no AWARD within ``award_wait_s`` for
 bid, and late BIDs after a deadline are ignored. LOCKED ends an alliance whoever sent it
 (the brain decides that, from what its capture knows).
 
+With ``alliance_size`` 1 there is nothing to auction: the NOTICE only claims the target
+(the noticer captures alone at once), nobody bids and no AWARD goes.
+
 ``AllianceProtocol`` keeps this robot's table of targets (Eq. 3) and its part in at most
 one auction and one alliance. A robot is free (its stage is cruising) exactly when it has
 neither. The brain composes it: it passes the NOTICE, BID and AWARD frames and the clock
@@ -122,10 +125,17 @@ class AllianceProtocol:
         return ref
 
     # ------------------------------------------------------------------ the auctioneer
+    @property
+    def recruits(self) -> bool:
+        """Do alliances take members besides their auctioneer? With ``alliance_size`` 1 a
+        NOTICE only claims the target: no bid window to wait out, no bids, no AWARD."""
+        return self.prm.alliance_size > 1
+
     def open(self, p: Vec, s: float, t: float) -> None:
         """This free robot noticed a target (reading ``s`` at ``p``): open an auction."""
         ref = self.new_ref()
-        self.auction = OpenAuction(ref, t + self.prm.bid_window_s, p.copy(), s)
+        window = self.prm.bid_window_s if self.recruits else 0.0
+        self.auction = OpenAuction(ref, t + window, p.copy(), s)
         self.targets[ref] = TargetInfo(TargetFlag.NOTICED, p.copy(), s, leader=self.id)
         self._send(
             ac.Notice, target=wire_ref(ref), position=ac.POSITION.clamp(p),
@@ -158,7 +168,10 @@ class AllianceProtocol:
         self.alliance.next_recruit = t + self.prm.award_wait_s if short else np.inf
         info = self.targets[op.ref]
         info.members, info.leader = members, self.id
-        self._send_award()
+        if self.recruits:
+            self._send_award()
+        else:
+            self.alliance.repeats_left = 0
         self._event(t, EventKind.AWARD, ref=op.ref, members=list(members))
         return True
 
@@ -220,7 +233,7 @@ class AllianceProtocol:
         if info is None:
             self.targets[ref] = TargetInfo(TargetFlag.NOTICED, pos, msg.intensity, msg.src)
         self.open_notices[ref] = (msg.src, t + self.prm.bid_window_s)
-        if self.free:
+        if self.free and self.recruits:
             cost = float(np.linalg.norm(here - pos))
             if cost <= self.value:
                 self._send(ac.Bid, target=msg.target, cost=ac.COST.clamp(cost))

@@ -3,6 +3,7 @@ for each frame and tick (the brain's stage follows what it returns)."""
 
 from __future__ import annotations
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -17,11 +18,11 @@ HERE = np.array([10.0, 10.0, 10.0])
 class Robot:
     """One robot's protocol with its frames and events recorded."""
 
-    def __init__(self, robot_id: int) -> None:
+    def __init__(self, robot_id: int, prm: SearchParams = PRM) -> None:
         self.sent: list[tuple[type, dict]] = []
         self.events: list[tuple[float, EventKind, dict]] = []
         self.p = AllianceProtocol(
-            robot_id, PRM, 200.0, 29.4,
+            robot_id, prm, 200.0, 29.4,
             lambda cls, **f: self.sent.append((cls, f)),
             lambda t, kind, **d: self.events.append((t, kind, d)),
         )  # fmt: skip
@@ -54,6 +55,20 @@ def test_an_auction_awards_the_cheapest_bidders_and_repeats_the_award():
     awards = [f["members"] for cls, f in r.sent if cls is Award]
     assert awards == [(1, 2, 4)] * (1 + PRM.award_repeats)
     assert not any(cls is Notice for cls, _ in r.sent[1:])  # full: no recruiting
+
+
+def test_alone_a_notice_only_claims_the_target_no_window_no_bids_no_award():
+    alone = msgspec.structs.replace(PRM, alliance_size=1)
+    r = Robot(1, alone)
+    r.p.open(HERE, 4.0, 0.0)
+    assert r.p.close_due(0.0)  # no bid window to wait out
+    assert r.p.alliance.members == (1,) and [cls for cls, _ in r.sent] == [Notice]
+    for t in np.arange(0.0, 30.0, 0.5):
+        r.p.tick(float(t), 4.0)
+    assert [cls for cls, _ in r.sent] == [Notice]  # no AWARD, no repeats, no recruiting
+    other = Robot(2, alone)
+    assert other.p.on_notice(notice(1, 0, (13.0, 14.0, 10.0)), HERE, 0.0) is None
+    assert other.sent == [] and (1, 0) in other.p.targets  # it knows the claim, bids nothing
 
 
 def test_a_short_alliance_recruits_after_award_wait():
