@@ -107,6 +107,7 @@ class AllianceProtocol:
         self.open_notices: dict[Ref, tuple[int, float]] = {}  # ref -> (leader, deadline)
         self.bids: dict[Ref, dict[int, float]] = {}
         self.pending_bids: dict[Ref, float] = {}  # ref -> give up waiting at
+        self.heard: dict[Ref, float] = {}  # ref -> when a frame last spoke of its alliance
         self._own_targets = 0
 
     @property
@@ -198,6 +199,23 @@ class AllianceProtocol:
         for ref, until in list(self.pending_bids.items()):
             if t >= until:
                 del self.pending_bids[ref]
+        self._forget_silent(t)
+
+    def hear(self, ref: Ref, t: float) -> None:
+        """A frame spoke of target ``ref``'s alliance (a NOTICE, AWARD or SHARE)."""
+        if ref in self.targets:
+            self.heard[ref] = t
+
+    def _forget_silent(self, t: float) -> None:
+        """Forget another alliance's target that nothing has spoken of for
+        ``share_max_age_s``: its alliance gave up (that is never sent) or is gone, and the
+        target may be noticed afresh."""
+        for ref, info in list(self.targets.items()):
+            silent = t - self.heard.get(ref, t) > self.prm.share_max_age_s
+            if info.flag is TargetFlag.NOTICED and ref != self.current and silent:
+                del self.targets[ref]
+                self.heard.pop(ref, None)
+                self.open_notices.pop(ref, None)
 
     def _send_award(self) -> None:
         a = self.alliance
@@ -232,6 +250,7 @@ class AllianceProtocol:
             change = Change.WITHDREW
         if info is None:
             self.targets[ref] = TargetInfo(TargetFlag.NOTICED, pos, msg.intensity, msg.src)
+        self.hear(ref, t)
         self.open_notices[ref] = (msg.src, t + self.prm.bid_window_s)
         if self.free and self.recruits:
             cost = float(np.linalg.norm(here - pos))
@@ -262,6 +281,7 @@ class AllianceProtocol:
         if info is None:
             info = self.targets[ref] = TargetInfo(TargetFlag.NOTICED, pos)
         info.leader, info.members = msg.src, tuple(msg.members)
+        self.hear(ref, t)
         self.open_notices.pop(ref, None)
         self.pending_bids.pop(ref, None)
         a = self.alliance

@@ -7,8 +7,9 @@ auctioneer waiting for bids or a member on its way to an alliance's target; SEAR
 The brain is the stage machine: it senses, walks, searches and locks, and composes the
 alliance protocol (``alliance.py``: notices, bids, awards, recruiting), whose changes
 move it between stages. SHARE frames from robots the leader did not name are ignored.
-A cruising robot that hears a NOTICE leaves that target's sphere to its alliance: the
-cells within the notice radius join its memory (where the cruise shares memory at all).
+A cruising robot leaves the spheres of targets that other alliances hold to them
+(``_claim``: where the cruise shares what it hears at all), until the target is locked
+or nothing has been heard of its alliance for ``share_max_age_s``.
 Frames are idempotent: a duplicate (same source and sequence within DEDUP_S) is
 dropped, and LOCKED ends an alliance whoever sent it.
 """
@@ -143,6 +144,7 @@ class Brain:
             self.history.add(p, s)
             self._on_intensity(p, s, t)
         self._advance(p, t)
+        self._claim()
         if t >= self._next_status:
             self._next_status = t + self.prm.status_period_s
             self._send(
@@ -209,6 +211,17 @@ class Brain:
         # its one-sided 95% lower bound, so a robot just outside the lock radius rarely locks
         spread = self.signal.fading_db * math.log(10.0) / 10.0 / math.sqrt(len(here))
         return mean_log - LOCK_Z * spread >= math.log(self.signal.lock)
+
+    def _claim(self) -> None:
+        """The spheres of the targets other alliances hold, kept out of the cruise."""
+        if not self.cruise.shares_memory:
+            return  # the paper's walk knows nothing of what it hears
+        mine = self.alliances.current
+        self.knowledge.set_claims([
+            (info.estimate, self.notice_radius)
+            for ref, info in self.targets.items()
+            if info.flag is TargetFlag.NOTICED and ref != mine and info.leader != self.id
+        ])  # fmt: skip
 
     def _known_nearby(self, p: Vec) -> bool:
         """Is an alliance already on a target this robot could be sensing?"""
@@ -394,9 +407,6 @@ class Brain:
         if self._residual(pos, msg.intensity) <= self.signal.notice and msg.intensity > 0:
             return  # a target already locked (maybe the sender missed its LOCKED)
         self._follow(self.alliances.on_notice(msg, self._position, t), t)
-        if self.cruise.shares_memory and self.alliances.current != ref_of(msg.target):
-            # an alliance has that target: the cruise looks elsewhere, not at its glow
-            self.memory.add_sensed(pos, self.notice_radius)
 
     def _on_bid(self, msg: ac.Bid, t: float) -> None:
         self.alliances.on_bid(msg, t)
@@ -406,6 +416,7 @@ class Brain:
 
     def _on_share(self, msg: ac.Share, t: float) -> None:
         ref = ref_of(msg.target)
+        self.alliances.hear(ref, t)
         info = self.targets.get(ref)
         if info is not None and info.flag is TargetFlag.NOTICED and msg.fitness > info.best_fitness:
             info.best_fitness = msg.fitness  # everyone tracks the alliance's best estimate

@@ -53,11 +53,12 @@ class _Walk(_Cruise):
         raise NotImplementedError
 
     def _candidates(self, p: Vec) -> Iterator[Vec]:
-        """Up to ``proposals`` draws of Eq. 4, less those in remembered cells or blocked."""
+        """Up to ``proposals`` draws of Eq. 4, less those in remembered cells, in another
+        alliance's claimed sphere, or blocked."""
         for _ in range(self.params.proposals):
             step = self._step()
             q = self.knowledge.clamp(p + random_direction(self.rng) * step)
-            if q not in self.memory and self._clear(p, q):
+            if q not in self.memory and not self.knowledge.claimed(q) and self._clear(p, q):
                 yield q
 
     def _nearest_new(self, p: Vec, t: float) -> Vec:

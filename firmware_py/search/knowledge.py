@@ -2,7 +2,8 @@
 
 Obstacles are unknown at the start; sonar returns become remembered obstacle points.
 Peers are known only from the positions they report in their frames. The world box is
-known (it is the mission's search area).
+known (it is the mission's search area). Claims are the spheres of targets that other
+alliances hold, where this robot's cruise does not go.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ class Knowledge:
         r = robot_radius_m
         self._inner = tuple((self.size - r).tolist())  # the far faces a robot radius in
         self._walls = tuple((self.size - _WALL_TOL_M).tolist())
+        self._claims: list[tuple[float, float, float, float]] = []  # (x, y, z, radius squared)
 
     # --- learning
     def add_sonar(
@@ -84,6 +86,17 @@ class Knowledge:
         q = np.asarray(position, dtype=np.float64)
         self._peers[robot_id] = (t, q)
         self._peer_xyz[robot_id] = (t, *q.tolist())
+
+    def set_claims(self, spheres: Sequence[tuple[Vec, float]]) -> None:
+        """The claimed spheres, (centre, radius) each, in place of the last ones."""
+        self._claims = [(*_xyz(c), r * r) for c, r in spheres]
+
+    def claimed(self, p: Vec) -> bool:
+        """Is p inside a sphere another alliance claims?"""
+        if not self._claims:
+            return False
+        x, y, z = _xyz(p)
+        return any((x - a) ** 2 + (y - b) ** 2 + (z - c) ** 2 < r2 for a, b, c, r2 in self._claims)
 
     @property
     def peers(self) -> Mapping[int, tuple[float, Vec]]:

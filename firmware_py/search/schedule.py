@@ -9,7 +9,9 @@ is stretched to cover the exchange it waits for, and never shortened:
 - award wait: the bid window, the leader's turn for the AWARD, and its slot;
 - STATUS: no more than one frame in ``STATUS_SHARE`` of the robot's budget, the rest
   being the auction's and the capture's;
-- peer memory: a peer's reported position is remembered across two of its STATUS.
+- peer memory: a peer's reported position is remembered across two of its STATUS;
+- share age: a shared source (and the silence after which another alliance's target is
+  forgotten) lasts at least four turns, the SHAREs between which may each wait one.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ def paced(prm: SearchParams, plan: ModemPlan | None) -> SearchParams:
         award_wait_s=max(prm.award_wait_s, bid + turn + slot),
         status_period_s=status,
         peer_memory_s=max(prm.peer_memory_s, 2.0 * status),
+        share_max_age_s=max(prm.share_max_age_s, 4.0 * turn),
     )
 
 

@@ -9,7 +9,7 @@ import math
 import pytest
 from brains import Net
 
-from firmware_py.search import EventKind, RobotFlag
+from firmware_py.search import EventKind, RobotFlag, TargetFlag
 from firmware_py.search.auction import allocate, notice_wins
 from protocol.acoustic import Award, Bid, Notice
 
@@ -101,17 +101,39 @@ def test_robots_beyond_the_bid_reach_do_not_bid_and_cruise_out_of_the_claimed_sp
     assert award.members == (1, 5)
     radius = net.brains[4].notice_radius
     assert radius == pytest.approx(29.4, abs=0.1)
-    for i in set(PAPER_ROBOTS) - set(award.members):  # cruising on: the sphere is remembered
-        memory = net.brains[i].memory
-        assert PAPER_ROBOTS[1] in memory
-        assert (PAPER_ROBOTS[1][0] + 0.8 * radius, PAPER_ROBOTS[1][1], PAPER_ROBOTS[1][2]) in memory
+    x, y, z = PAPER_ROBOTS[1]
+    for i in set(PAPER_ROBOTS) - set(award.members):  # cruising on, out of the claimed sphere
+        knows = net.brains[i].knowledge
+        assert knows.claimed((x + 0.8 * radius, y, z)) and not knows.claimed(
+            (x + 1.2 * radius, y, z)
+        )
 
 
-def test_the_papers_walk_keeps_no_claimed_sphere_in_its_memory():
+def test_a_claim_nothing_speaks_of_is_forgotten_and_a_lock_ends_it():
+    net = Net({1: T1, 4: PAPER_ROBOTS[4]}, alliance_size=1)
+    net.step({1: 4.0})
+    net.run(1.0)
+    four = net.brains[4]
+    assert four.knowledge.claimed(T1) and (1, 0) in four.targets
+    net.run(80.0, drop=lambda src, dst, msg: True)  # robot 1's SHAREs are lost: silence
+    assert four.knowledge.claimed(T1)
+    net.run(15.0, drop=lambda src, dst, msg: True)  # past share_max_age_s (90 s)
+    assert not four.knowledge.claimed(T1) and (1, 0) not in four.targets  # noticeable afresh
+    net = Net({1: T1, 4: PAPER_ROBOTS[4]}, alliance_size=1)
+    net.step({1: 4.0})
+    net.run(1.0)
+    net.step({1: 60.0})  # robot 1 locks it
+    net.run(1.0)
+    four = net.brains[4]
+    assert four.targets[(1, 0)].flag is TargetFlag.SEARCHED and not four.knowledge.claimed(T1)
+
+
+def test_the_papers_walk_keeps_no_claimed_sphere():
     net = Net({1: T1, 4: PAPER_ROBOTS[4]}, method="iabc-paper")
     net.step({1: 4.0})
     net.run(1.0)
     assert T1 not in net.brains[4].memory  # its L holds only its own positions (III-A)
+    assert not net.brains[4].knowledge.claimed(T1)
 
 
 def test_two_robots_noticing_one_target_at_once_make_one_alliance():
