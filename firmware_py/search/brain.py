@@ -118,6 +118,7 @@ class Brain:
         self.outbox = Outbox(pacer, rules_for(self.prm))
         self._next_status = float(self.rng.uniform(0, self.prm.status_period_s))
         self._peer_locks: dict[int, int] = {}  # each peer's count of known locks (STATUS)
+        self._locked: list[Vec] = []  # where the targets known to be locked are, each once
         # our locks still announced: the LOCKED fields, the count we knew, until when
         self._announcing: dict[Ref, tuple[dict[str, Any], int, float]] = {}
         self._latest: float | None = None
@@ -177,14 +178,19 @@ class Brain:
     def _residual(self, p: Vec, s: float) -> float:
         """The part of S that the locked targets do not explain (their share overstated)."""
         explained = sum(
-            self.signal.at(max(math.dist(p, info.estimate) - self.lock_radius, 0.0))
-            for info in self.targets.values()
-            if info.flag is TargetFlag.SEARCHED
+            self.signal.at(max(math.dist(p, q) - self.lock_radius, 0.0)) for q in self._locked
         )
         return s - explained
 
     def _known_locks(self) -> int:
-        return sum(info.flag is TargetFlag.SEARCHED for info in self.targets.values())
+        return len(self._locked)
+
+    def _note_lock(self, ref: Ref, p: Vec) -> None:
+        """Target ``ref`` is locked at p. Two locks within two lock radii are one target
+        locked twice (a LOCKED lost on the way): it is explained and counted once."""
+        self.alliances.mark_locked(ref, p)
+        if all(math.dist(p, q) > 2 * self.lock_radius for q in self._locked):
+            self._locked.append(np.array(p, dtype=np.float64))
 
     def _announce_locks(self, t: float) -> None:
         """Each lock of ours goes out again with our STATUS until every peer's STATUS
@@ -324,7 +330,7 @@ class Brain:
         self._send(ac.Locked, **fields)
         iterations = self.capture.iteration if self.capture else 0
         evaluations = self.capture.evaluations if self.capture else 0
-        self.alliances.mark_locked(ref, p)
+        self._note_lock(ref, p)
         until = t + ANNOUNCE_PERIODS * self.prm.status_period_s
         self._announcing[ref] = (fields, self._known_locks(), until)
         self._event(
@@ -443,7 +449,7 @@ class Brain:
         for other in [r for r in self.targets if r not in (ref, mine)]:
             if self.targets[other].flag is TargetFlag.NOTICED and self._is_target_of(other, pos):
                 del self.targets[other]
-        self.alliances.mark_locked(ref, pos)
+        self._note_lock(ref, pos)
         self._event(t, EventKind.HEARD_LOCK, ref=ref, position=pos.tolist())
         if same_as_mine:
             if mine != ref:

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from brains import Net
+from brains import KEY, Net, config
 
+from firmware_py.search import BrainInput, make_brain
 from firmware_py.search.brain import ANNOUNCE_PERIODS
-from protocol.acoustic import Locked, Status
+from protocol.acoustic import Locked, Status, TargetRef, encode
 
 POS = {1: (40.0, 50.0, 10.0), 2: (45.0, 45.0, 12.0), 3: (60.0, 60.0, 30.0)}
 
@@ -54,3 +55,16 @@ def test_repeated_announcements_are_heard_once():
     assert len(net.of_type(Locked)) >= 2  # 1 locked before its peers' STATUS could show it
     heard = [e for e in net.brains[2].events if e.kind.name == "HEARD_LOCK"]
     assert len(heard) == 1
+
+
+def test_one_target_locked_twice_is_explained_and_counted_once():
+    brain = make_brain("iabc", config(3, [1, 2, 3]))
+    here = (50.0, 60.0, 40.0)  # 12 m from the locks, as a second target nearby may be
+    twice = [Locked(1, 0, TargetRef(1, 0), (50.0, 48.0, 40.0), 55.0),
+             Locked(2, 0, TargetRef(2, 0), (51.5, 48.5, 40.0), 52.0)]  # fmt: skip
+    frames = tuple(encode(m, KEY) for m in twice)
+    brain.step(BrainInput(t=0.0, position=here, yaw_rad=0.0, intensity=None, sonar=None,
+                          sonar_max_m=10.0, frames=frames))  # fmt: skip
+    assert brain._known_locks() == 1 and len(brain.targets) == 2
+    once = brain.signal.at(12.0 - brain.lock_radius)
+    assert brain._residual(here, 20.0) == 20.0 - once
