@@ -1,17 +1,20 @@
 """What cooperation buys on each modem: the brain against itself with its modem off.
 
-For every modem profile at 0% and 30% extra frame loss, ``--method`` (I-ABC by default)
-and ``solo`` run on the same seeds, every frame through the acoustic channel model
-in-process (as ``asr-swarm study`` does when a scenario names a modem). Per row: the
-frames the brains offered (each once per intended receiver) and the share delivered, the
-channel's utilisation (airtime on the water over the time to lock all, summed over the
-robots: under TDMA at most 1), the median time to lock all of both, and the cooperation
-gain (solo's median over the method's, paired by seed, with a percentile-bootstrap 95%
-interval). ``solo`` sends nothing, so it is the same on every modem and runs once.
+For every modem profile at each extra frame loss (0% and 30% by default), I-ABC and
+``solo`` (the same brain with the same parameters, its modem off) run on the same seeds,
+every frame through the acoustic channel model in-process (as ``asr-swarm study`` does
+when a scenario names a modem). Per row: the frames the brains offered (each once per
+intended receiver) and the share delivered, the channel's utilisation (airtime on the
+water over the time to lock all, summed over the robots: under TDMA at most 1), the
+median time to lock all of both, and the cooperation gain (solo's median over I-ABC's,
+paired by seed, with a percentile-bootstrap 95% interval). ``solo`` sends nothing, so it
+is the same on every modem and runs once.
 
-Run as ``python -m bench.bench_cooperation [--runs N] [--scenario FILE] [--jobs J]``;
-prints a Markdown table and writes ``docs/figures/cooperation_gain.png`` and, with
-``--json``, the rows.
+Run as ``python -m bench.bench_cooperation [--runs N] [--scenario FILE] [--family NAME]
+[--tuned FILE] [--losses P,P,...] [--jobs J] [--png FILE] [--json FILE]``: ``--family``
+places robots and targets anew per seed (``asr-swarm study --family``), ``--tuned`` gives
+both I-ABC's parameters from a study's ``tuned.json``. Prints a Markdown table and
+plots the gain against modem and loss (``docs/figures/cooperation_gain.png`` by default).
 """
 
 from __future__ import annotations
@@ -27,21 +30,32 @@ from matplotlib.figure import Figure
 from protocol.modems import modem_for
 from protocol.scenario import MODEM_PROFILES, Acoustic, Scenario, load_scenario
 from sim_bridge.study.engine import make_engine
-from sim_bridge.study.run import RunResult, run_one
+from sim_bridge.study.family import FAMILIES
+from sim_bridge.study.run import RunOptions, RunResult, run_one
 from sim_bridge.study.stats import ratio_ci
+from sim_bridge.study.tuning import read_tuned
 
 ROOT = Path(__file__).resolve().parent.parent
-LOSSES = (0.0, 0.3)
+METHOD = "iabc"  # the brain that solo is with its modem off
 
 
-def _scenario(path: Path, profile: str | None, loss: float) -> Scenario:
+def _scenario(
+    path: Path, family: str | None, seed: int, profile: str | None, loss: float
+) -> Scenario:
     sc = load_scenario(path)
+    if family:
+        sc = FAMILIES[family](sc, seed)
     acoustic = None if profile is None else Acoustic(profile=profile, loss=loss or None)
     return msgspec.structs.replace(sc, acoustic=acoustic)
 
 
-def _run(path: str, profile: str | None, loss: float, method: str, seed: int) -> RunResult:
-    return run_one(_scenario(Path(path), profile, loss), method, seed)
+def _run(
+    path: str, family: str | None, profile: str | None, loss: float, method: str, seed: int,
+    tuned: dict,
+) -> RunResult:  # fmt: skip
+    sc = _scenario(Path(path), family, seed, profile, loss)
+    params = msgspec.structs.replace(sc.search, **tuned) if tuned else None
+    return run_one(sc, method, seed, RunOptions(params=params))
 
 
 def _utilisation(sc: Scenario, runs: list[RunResult]) -> float:
@@ -60,18 +74,25 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="python -m bench.bench_cooperation")
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "corner-launch.toml")
-    p.add_argument("--method", default="iabc")
+    p.add_argument("--family", choices=sorted(FAMILIES))
+    p.add_argument("--tuned", type=Path, help="a study's tuned.json: each method's parameters")
+    p.add_argument("--losses", default="0,0.3", help="extra frame losses, comma-separated")
     p.add_argument("--jobs", type=int, default=0)
+    p.add_argument("--png", type=Path, default=ROOT / "docs" / "figures" / "cooperation_gain.png")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
+    losses = [float(x) for x in args.losses.split(",")]
+    if any(not 0.0 <= x < 1.0 for x in losses):
+        p.error(f"--losses: each must be in [0, 1), got {args.losses}")
+    tuned = read_tuned(args.tuned) if args.tuned else {}
+    if args.tuned and METHOD not in tuned:
+        p.error(f"--tuned {args.tuned}: no parameters for {METHOD}")
+    params = tuned.get(METHOD, {})
     seeds = [1000 + i for i in range(args.runs)]
-    rows = [
-        (prof, loss) for prof in MODEM_PROFILES for loss in LOSSES if prof != "ideal" or not loss
-    ]
-    tasks = [(str(args.scenario), None, 0.0, "solo", s) for s in seeds]
-    tasks += [
-        (str(args.scenario), prof, loss, args.method, s) for prof, loss in rows for s in seeds
-    ]
+    rows = [(prof, loss) for prof in MODEM_PROFILES for loss in losses]
+    where = (str(args.scenario), args.family)
+    tasks = [(*where, None, 0.0, "solo", s, params) for s in seeds]
+    tasks += [(*where, prof, loss, METHOD, s, params) for prof, loss in rows for s in seeds]
     results = make_engine(None, args.jobs).map(_run, tasks)
     solo = {r.seed: r.time_to_all_locked_s for r in results[: len(seeds)]}
     out = []
@@ -83,7 +104,7 @@ def main(argv: list[str] | None = None) -> None:
             "profile": prof, "loss": loss,
             "frames_offered": offered,
             "delivered": sum(r.frames_delivered for r in runs) / offered if offered else None,
-            "utilisation": _utilisation(_scenario(args.scenario, prof, loss), runs),
+            "utilisation": _utilisation(_scenario(args.scenario, None, 0, prof, loss), runs),
             "success": float(np.mean([r.success for r in runs])),
             "median_s": float(np.median(list(coop.values()))),
             "solo_median_s": float(np.median(list(solo.values()))),
@@ -91,7 +112,7 @@ def main(argv: list[str] | None = None) -> None:
             "gain_ci95": ratio_ci(coop, solo),
         })  # fmt: skip
     print(f"| modem | extra loss | frames offered | delivered | utilisation | success | "
-          f"{args.method} median (s) | solo median (s) | gain [95% CI] |")  # fmt: skip
+          f"{METHOD} median (s) | solo median (s) | gain [95% CI] |")  # fmt: skip
     print("|---|---:|---:|---:|---:|---:|---:|---:|---|")
     for r in out:
         lo, hi = r["gain_ci95"]
@@ -102,23 +123,24 @@ def main(argv: list[str] | None = None) -> None:
     fig = Figure(figsize=(9, 4))
     ax = fig.subplots()
     names = list(MODEM_PROFILES)
-    for j, loss in enumerate(LOSSES):
+    width = 0.8 / len(losses)
+    for j, loss in enumerate(losses):
         rs = {r["profile"]: r for r in out if r["loss"] == loss}
-        xs = [i + 0.35 * (j - 0.5) for i, n in enumerate(names) if n in rs]
+        xs = [i + width * (j - (len(losses) - 1) / 2) for i, n in enumerate(names) if n in rs]
         ys = [rs[n]["gain"] for n in names if n in rs]
         lo = [rs[n]["gain"] - rs[n]["gain_ci95"][0] for n in names if n in rs]
         hi = [rs[n]["gain_ci95"][1] - rs[n]["gain"] for n in names if n in rs]
         err = np.array([lo, hi])
-        ax.bar(xs, ys, 0.35, yerr=err, capsize=3, label=f"extra loss {loss:.0%}")
+        ax.bar(xs, ys, width, yerr=err, capsize=3, label=f"extra loss {loss:.0%}")
     ax.axhline(1.0, color="k", lw=0.8)
     ax.set_xticks(range(len(names)), names, rotation=20)
-    title = f"{args.method} against solo, {args.scenario.stem}, {args.runs} paired runs"
+    where = f"{args.family} family" if args.family else args.scenario.stem
+    title = f"{METHOD} against solo, {where}, {args.runs} paired runs"
     ax.set(ylabel="cooperation gain (solo / cooperative)", title=title)
     ax.legend()
     fig.tight_layout()
-    png = ROOT / "docs" / "figures" / "cooperation_gain.png"
-    fig.savefig(png, dpi=110)
-    print(f"\nplot: {png.relative_to(ROOT)}; seeds {seeds[0]}..{seeds[-1]}")
+    fig.savefig(args.png, dpi=110)
+    print(f"\nplot: {args.png}; seeds {seeds[0]}..{seeds[-1]}")
     if args.json:
         args.json.write_text(json.dumps(out, indent=1) + "\n")
 

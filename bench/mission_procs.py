@@ -66,9 +66,11 @@ def scenario_text(
     seed: int | None = None,
     max_time_s: float | None = None,
     acoustic: Mapping[str, object] | None = None,
+    search: Mapping[str, object] | None = None,
 ) -> str:
     """The paper's world, signal and limits (``scenarios/paper.toml``) with these robots
-    (ids 1..n), targets (default: the paper's) and ``[acoustic]`` keys; checked."""
+    (ids 1..n), targets (default: the paper's), ``[acoustic]`` and ``[search]`` keys;
+    checked."""
     paper = PAPER.read_text()
     head = "".join(ln for ln in paper.split("[[robots]]")[0].splitlines(True) if ln[:1] != "#")
     head = f"# {name}: written by a benchmark from scenarios/paper.toml\n{head}"
@@ -78,9 +80,10 @@ def scenario_text(
     if max_time_s is not None:
         head = re.sub(r"(?m)^max_time_s = .*$", f"max_time_s = {float(max_time_s)}", head)
     parts = [head.rstrip() + "\n"]
-    if acoustic:
-        keys = "".join(f"{k} = {_toml_value(v)}\n" for k, v in acoustic.items())
-        parts.append(f"[acoustic]\n{keys}")
+    for table, keys in (("acoustic", acoustic), ("search", search)):
+        if keys:
+            lines = "".join(f"{k} = {_toml_value(v)}\n" for k, v in keys.items())
+            parts.append(f"[{table}]\n{lines}")
     for i, p in enumerate(robots, 1):
         parts.append(f"[[robots]]\nid = {i}\nposition_m = {_toml_vec(p)}\n")
     if targets is None:
