@@ -49,6 +49,7 @@ class TargetInfo:
     best_fitness: float = -np.inf
     leader: int = 0
     members: tuple[int, ...] = ()
+    heard: float | None = None  # when a frame last spoke of its alliance (None: no frame)
 
 
 @dataclass
@@ -107,7 +108,6 @@ class AllianceProtocol:
         self.open_notices: dict[Ref, tuple[int, float]] = {}  # ref -> (leader, deadline)
         self.bids: dict[Ref, dict[int, float]] = {}
         self.pending_bids: dict[Ref, float] = {}  # ref -> give up waiting at
-        self.heard: dict[Ref, float] = {}  # ref -> when a frame last spoke of its alliance
         self._own_targets = 0
 
     @property
@@ -163,7 +163,7 @@ class AllianceProtocol:
         if self.alliance is None:
             self.alliance = Alliance(op.ref, self.id, members, started=t)
         self.alliance.members = members
-        self.alliance.repeats_left = self.prm.award_repeats
+        self.alliance.repeats_left = self.prm.award_repeats if self.recruits else 0
         self.alliance.next_repeat = t + self.prm.bid_window_s
         short = len(members) < self.prm.alliance_size
         self.alliance.next_recruit = t + self.prm.award_wait_s if short else np.inf
@@ -171,8 +171,6 @@ class AllianceProtocol:
         info.members, info.leader = members, self.id
         if self.recruits:
             self._send_award()
-        else:
-            self.alliance.repeats_left = 0
         self._event(t, EventKind.AWARD, ref=op.ref, members=list(members))
         return True
 
@@ -203,18 +201,18 @@ class AllianceProtocol:
 
     def hear(self, ref: Ref, t: float) -> None:
         """A frame spoke of target ``ref``'s alliance (a NOTICE, AWARD or SHARE)."""
-        if ref in self.targets:
-            self.heard[ref] = t
+        info = self.targets.get(ref)
+        if info is not None:
+            info.heard = t
 
     def _forget_silent(self, t: float) -> None:
         """Forget another alliance's target that nothing has spoken of for
         ``share_max_age_s``: its alliance gave up (that is never sent) or is gone, and the
         target may be noticed afresh."""
         for ref, info in list(self.targets.items()):
-            silent = t - self.heard.get(ref, t) > self.prm.share_max_age_s
+            silent = info.heard is not None and t - info.heard > self.prm.share_max_age_s
             if info.flag is TargetFlag.NOTICED and ref != self.current and silent:
                 del self.targets[ref]
-                self.heard.pop(ref, None)
                 self.open_notices.pop(ref, None)
 
     def _send_award(self) -> None:
