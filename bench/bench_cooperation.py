@@ -27,6 +27,7 @@ import msgspec
 import numpy as np
 from matplotlib.figure import Figure
 
+from bench.args import losses as read_losses
 from protocol.modems import modem_for
 from protocol.scenario import MODEM_PROFILES, Acoustic, Scenario, load_scenario
 from sim_bridge.study.engine import make_engine
@@ -81,9 +82,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--png", type=Path, default=ROOT / "docs" / "figures" / "cooperation_gain.png")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
-    losses = [float(x) for x in args.losses.split(",")]
-    if any(not 0.0 <= x < 1.0 for x in losses):
-        p.error(f"--losses: each must be in [0, 1), got {args.losses}")
+    losses = read_losses(args.losses, "--losses")
     tuned = read_tuned(args.tuned) if args.tuned else {}
     if args.tuned and METHOD not in tuned:
         p.error(f"--tuned {args.tuned}: no parameters for {METHOD}")

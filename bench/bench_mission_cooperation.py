@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.args import losses as read_losses
+from bench.args import names
 from bench.bench_mission_loss import lost_by_cause
 from bench.mission_procs import PAPER, exit_on_sigterm, run_mission, scenario_text
 from protocol.scenario import MODEM_PROFILES, load_scenario
@@ -28,18 +30,6 @@ from sim_bridge.study.tuning import read_tuned
 
 PROFILES = ("ideal", "micromodem-rate0", "s2c")
 LOSSES = (0.0, 0.3)
-
-
-def _list(text: str, flag: str, parse, known=None) -> list:
-    items = [x.strip() for x in text.split(",") if x.strip()]
-    try:
-        out = [parse(x) for x in items]
-    except ValueError:
-        raise SystemExit(f"error: {flag}: not a list of values: {text!r}") from None
-    bad = [x for x in out if known is not None and x not in known]
-    if bad or not out:
-        raise SystemExit(f"error: {flag}: {bad or 'none given'}; one of {known}")
-    return out
 
 
 def _mission(
@@ -79,10 +69,8 @@ def main(argv: list[str] | None = None) -> None:
     args = p.parse_args(argv)
     if args.runs < 1:
         p.error(f"--runs must be at least 1, got {args.runs}")
-    profiles = _list(args.profiles, "--profiles", str, MODEM_PROFILES)
-    losses = _list(args.losses, "--losses", float)
-    if any(not 0.0 <= x < 1.0 for x in losses):
-        p.error(f"--losses: each must be in [0, 1), got {args.losses}")
+    profiles = names(args.profiles, MODEM_PROFILES, "--profiles")
+    losses = read_losses(args.losses, "--losses")
     tuned = read_tuned(args.tuned) if args.tuned else {}
     if args.tuned and args.method not in tuned:
         p.error(f"--tuned {args.tuned}: no parameters for {args.method}")

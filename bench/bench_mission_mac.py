@@ -13,19 +13,12 @@ import argparse
 import tempfile
 from pathlib import Path
 
+from bench.args import names
 from bench.bench_mission_loss import FIRST_SEED, Outcome, lost_by_cause, mission
 from bench.mission_procs import exit_on_sigterm
 from protocol.scenario import MACS, MODEM_PROFILES
 
 PROFILES = ("micromodem-rate0", "nanomodem", "s2c")
-
-
-def _names(text: str, known: tuple[str, ...], flag: str) -> list[str]:
-    names = [n.strip() for n in text.split(",") if n.strip()]
-    bad = [n for n in names if n not in known]
-    if bad or not names:
-        raise SystemExit(f"error: {flag}: {', '.join(bad) or 'none given'}; one of {known}")
-    return names
 
 
 def _row(profile: str, mac: str, o: Outcome) -> str:
@@ -45,8 +38,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--macs", default=",".join(MACS), help="comma-separated MACs")
     p.add_argument("--runs", type=int, default=1, help="missions per point")
     args = p.parse_args(argv)
-    profiles = _names(args.profiles, MODEM_PROFILES, "--profiles")
-    macs = _names(args.macs, MACS, "--macs")
+    profiles = names(args.profiles, MODEM_PROFILES, "--profiles")
+    macs = names(args.macs, MACS, "--macs")
     exit_on_sigterm()
     print("| modem | MAC | seed | locked | time to lock (sim s) | wall s | delivered "
           "| lost, by cause |")  # fmt: skip
