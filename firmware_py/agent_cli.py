@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
-import signal
 import threading
 from pathlib import Path
 
@@ -15,6 +14,7 @@ from protocol.errors import InputError
 from protocol.mavlink import AGENT_URL
 from protocol.mission_key import default_key, load_key
 from protocol.scenario import load_scenario
+from protocol.shutdown import stop_on_signals
 from protocol.transport import zenoh_config
 
 
@@ -76,8 +76,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.key:
         log.warning("no --key: using the public development key; commands are not secret")
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals(stop)
     with contextlib.ExitStack() as opened:  # closed in reverse: the bus before the mesh
         session = zenoh_config.open_session(cfg_z)
         opened.callback(session.close)

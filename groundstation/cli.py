@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import threading
 import time
@@ -19,6 +18,7 @@ from typing import Any
 from protocol.errors import InputError
 from protocol.mavlink import GCS_URL
 from protocol.mission_key import default_key, load_key
+from protocol.shutdown import stop_on_signals
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -64,8 +64,7 @@ def run(args: argparse.Namespace) -> int:
         station = Station(args.listen, key, args.out, args.tlog, link_id=args.link_id)
     except Exception as exc:  # pymavlink raises OSError, ValueError or its own for bad URLs
         raise InputError(f"--listen {args.listen} / --out {args.out}: {exc}") from None
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: station.stop.set())
+    stop_on_signals(station.stop)
     t0 = time.time()
     try:
         if args.headless:

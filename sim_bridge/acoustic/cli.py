@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import signal
 import threading
 
 from protocol.errors import InputError
 from protocol.scenario import load_scenario
+from protocol.shutdown import stop_on_signals
 from protocol.transport import zenoh_config
 
 
@@ -32,8 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from sim_bridge.acoustic.emulator import AcousticEmulator
 
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals(stop)
     session = zenoh_config.open_session(cfg)
     try:
         channel = AcousticChannel.from_scenario(sc, sc.seed if args.seed is None else args.seed)

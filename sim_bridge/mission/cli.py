@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 from collections import Counter
@@ -14,6 +13,7 @@ from protocol.acoustic import Stage
 from protocol.errors import InputError
 from protocol.mission_key import load_key
 from protocol.scenario import load_scenario
+from protocol.shutdown import stop_on_signals
 
 if TYPE_CHECKING:
     from sim_bridge.mission.watch import Watch
@@ -67,8 +67,7 @@ def run(args: argparse.Namespace) -> int:
     from sim_bridge.mission.launcher import Mission, MissionError
 
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals(stop)
     lockstep = args.speedup is None
     mission = Mission(
         Path(args.scenario),

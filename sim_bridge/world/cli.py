@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import signal
 import threading
 
 from protocol.errors import InputError
 from protocol.scenario import load_scenario
+from protocol.shutdown import stop_on_signals
 from protocol.transport import zenoh_config
 
 
@@ -60,8 +60,7 @@ def run(args: argparse.Namespace) -> int:
     from sim_bridge.world.bridge import BridgeOptions, SimBridge
 
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals(stop)
     session = zenoh_config.open_session(cfg)
     buses = {}
     try:
