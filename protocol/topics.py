@@ -83,7 +83,8 @@ class Topic(Generic[M]):
         robot_id: int | None = None,
         rejected: Counter[str] | None = None,
     ) -> zenoh.Subscriber:
-        """Hand every message on this topic to ``sink``, on Zenoh's callback thread.
+        """Hand every message on this topic to ``sink``, on Zenoh's network thread: a sink
+        must be quick and never wait on the mesh.
 
         ``robot_id`` picks one robot's key; without it, every robot's (``wildcard()``).
         Bytes that do not decode, and messages the sink refuses by raising MessageError,
@@ -99,7 +100,12 @@ class Topic(Generic[M]):
                 if rejected is not None:
                     rejected[self.name] += 1
 
-        return session.declare_subscriber(key, take)
+        # On the thread that reads the link, not Zenoh's default of a Python thread per
+        # subscriber: so messages reach the sinks in the order they were sent, across
+        # topics (a tick's sensor readings before the tick), without a thread hop each.
+        from zenoh.handlers import Callback  # here: decoding alone needs no Zenoh
+
+        return session.declare_subscriber(key, Callback(take, indirect=False))
 
 
 _ENCODER = msgspec.msgpack.Encoder()

@@ -30,11 +30,14 @@ def robots_toml(*positions: tuple[float, float, float]) -> str:
     )
 
 
-def run_mission(scenario: Path, out: Path, timeout: float = 600) -> subprocess.CompletedProcess:
+def run_mission(
+    scenario: Path, out: Path, timeout: float = 600, key: Path | None = None
+) -> subprocess.CompletedProcess:
     """``asr-swarm mission`` as a user runs it, in lockstep (the default)."""
+    flags = [] if key is None else ["--key", str(key)]
     return subprocess.run(
         [sys.executable, "-m", "asr_swarm", "mission", "--scenario", str(scenario),
-         "--out", str(out)],
+         "--out", str(out), *flags],
         capture_output=True, text=True, timeout=timeout,
     )  # fmt: skip
 

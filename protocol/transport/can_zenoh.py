@@ -115,7 +115,8 @@ class ZenohBus(can.BusABC):
                 key,
                 congestion_control=zenoh.CongestionControl.BLOCK,
                 reliability=zenoh.Reliability.RELIABLE,
-                priority=zenoh.Priority.INTERACTIVE_HIGH,  # control traffic before bulk data
+                # the mesh's one priority: Zenoh keeps order only within a priority, and a
+                # tick's ESC frames must reach the agent before the tick does
             )
             self._sub = CAN.subscribe(
                 session, self._on_frame, robot_id=self.channel, rejected=self._rejected

@@ -10,8 +10,13 @@ Real time (and speed-up): between ticks the emulator runs on the wall at the sim
 (the agents' ``TickClock``) and hands each frame out at its due time, not at the next
 tick; ``lateness`` keeps how late each went out.
 
-Lockstep: an agent's ClockAck says how many frames it has handed to its modem, so before
-a tick the emulator waits (up to ``wait_s``) for the frames it has not yet seen; after a
+Lockstep: what happens in the water must not depend on which message won a race. An
+agent's ClockAck says which tick it finished and how many frames it has handed to its
+modem in all. Before tick k the emulator waits (up to ``wait_s``) until every agent in
+step has acknowledged tick k-1 and every frame so counted has come; it then puts in the
+water only the frames stamped before tick k (those of tick k may or may not have come
+yet: they wait for tick k+1), in order of time and robot. An agent that missed a wait
+(dropped from the lockstep, or gone) is out of step until it acknowledges again. After a
 tick it sends each robot an empty frame stamped with the tick's time, which says
 "everything due by now has been delivered", so the agent knows when it may read.
 """
@@ -52,6 +57,7 @@ class AcousticEmulator:
         }
         self.tx_seen = dict.fromkeys(self.ids, 0)
         self.tx_acked = dict.fromkeys(self.ids, 0)
+        self.acked_tick = dict.fromkeys(self.ids, -2)  # the last tick each agent finished
         self.counters: Counter[str] = Counter()
         self._last_t = 0.0
         self.clock = TickClock()
@@ -84,14 +90,16 @@ class AcousticEmulator:
     def _on_ack(self, msg: m.ClockAck) -> None:
         if msg.id in self.tx_acked:
             self.tx_acked[msg.id] = max(self.tx_acked[msg.id], msg.modem_frames)
+            self.acked_tick[msg.id] = max(self.acked_tick[msg.id], msg.tick)
 
     # ---------------------------------------------------------------- one step
-    def advance(self, t: float, lockstep: bool) -> None:
-        """Bring the channel to time t and hand out what has arrived by then."""
+    def advance(self, t: float, lockstep: bool, tick: int = 0) -> None:
+        """Bring the channel to time t and hand out what has arrived by then; in lockstep,
+        ``tick`` is the tick at time t."""
         t = max(t, self._last_t)  # extrapolated time may run past the next tick's stamp
         self.t = t
         if lockstep:
-            self._wait_for_tx()
+            self._wait_for_tx(tick)
         while self._faults:
             fault = self._faults.popleft().fault
             try:
@@ -99,15 +107,16 @@ class AcousticEmulator:
                 log.warning("fault injected: %s", fault)
             except ValueError:
                 self.counters["fault_not_acoustic"] += 1  # the sim's to apply, not ours
+        # in real time, a frame handed over for later (a clock a little ahead) waits till
+        # then; in lockstep, one of this tick waits for the next (see the module's text)
+        due = (lambda x: x.t < t - 1e-9) if lockstep else (lambda x: x.t <= t)
         pending = sorted(self._tx, key=lambda x: (x.t, x.src))
         self._tx.clear()
-        for tx in pending:
-            if tx.t > t:  # handed over for later (a clock a little ahead): keep it till then
-                self._tx.append(tx)
+        self._tx.extend(x for x in pending if not due(x))
         # the channel only moves forward, from where it was last brought: a frame handed
         # over ahead of its time starts at that time, however late this call wakes for it
         earliest = self._last_t
-        for tx in (x for x in pending if x.t <= t):
+        for tx in filter(due, pending):
             if lockstep and tx.t < earliest:
                 self.counters["tx_late"] += 1  # in real time a late frame simply goes now
             self.channel.set_positions(max(tx.t, earliest), self.positions)
@@ -124,9 +133,14 @@ class AcousticEmulator:
     def _deliver(self, d: Delivery) -> None:
         self._rx[d.dst].put(T.ACOUSTIC_RX.encode(m.AcousticRx(d.t, d.dst, d.frame, d.snr_db)))
 
-    def _wait_for_tx(self) -> None:
+    def _wait_for_tx(self, tick: int) -> None:
+        """Until every agent in step has finished tick-1 and its frames have come. In step:
+        it finished tick-2 (or this waits for an agent that left once, not every tick)."""
         deadline = time.monotonic() + self.wait_s
-        while any(self.tx_seen[i] < self.tx_acked[i] for i in self.ids):
+        in_step = [i for i in self.ids if self.acked_tick[i] >= tick - 2]
+        while any(
+            self.acked_tick[i] < tick - 1 or self.tx_seen[i] < self.tx_acked[i] for i in in_step
+        ):
             if time.monotonic() >= deadline:
                 # Frames that never came (sent before we subscribed, or by an agent since
                 # restarted with its count at zero) are written off, or every later tick
@@ -146,7 +160,7 @@ class AcousticEmulator:
 
     # ---------------------------------------------------------------- the loop
     def run(self, stop: threading.Event, duration_s: float) -> None:
-        next_stats = 1.0
+        next_stats = 0.0  # the first, on the first tick heard, says the emulator is up
         wait = 0.1
         clock = self.clock
         while not stop.is_set() and self.t < duration_s - 1e-9:
@@ -160,7 +174,7 @@ class AcousticEmulator:
                 continue
             if clock.lockstep:
                 if fresh and tick is not None:
-                    self.advance(tick.t, lockstep=True)
+                    self.advance(tick.t, lockstep=True, tick=tick.tick)
                 wait = 0.1
             else:
                 now = clock.now(time.monotonic())

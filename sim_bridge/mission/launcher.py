@@ -35,7 +35,7 @@ from sim_bridge.mission.procs import free_port, stop_processes
 from sim_bridge.mission.report import RobotFacts, RunFacts, report, trace
 from sim_bridge.mission.watch import Watch
 
-SIM_START_S = 60.0  # wall seconds for the sim's clock to reach the launcher
+PROCESS_START_S = 60.0  # wall seconds for the sim's clock, or the emulator, to be heard
 # the ground station draws its plots as it stops: on a loaded machine that took over 10 s
 GCS_STOP_GRACE_S = 60.0
 RETRY_SOON = "#retry_period_init_ms=50;retry_period_max_ms=200"  # Zenoh endpoint options
@@ -110,22 +110,33 @@ class Mission:
         self.robots[rid].exit_codes.append(None)
 
     def start(self, stop: threading.Event) -> None:
-        """The sim, then (once its clock reaches the launcher, so that the launcher sees the
-        mission from its first tick and times its faults right) everything else."""
+        """The sim; once its clock reaches the launcher (so that the launcher sees the
+        mission from its first tick and times its faults right), the ground station and
+        the acoustic emulator; once the emulator is up (so that it hears the agents' first
+        frames: the lockstep sim waits for the agents, not for it), the agents."""
         sc, ep, key = str(self.path), self.endpoint, str(self.key_path)
         sim = ["sim", "--scenario", sc, "--listen", ep, "--speedup", self.speedup]
         self._start("sim", *sim, *(["--lockstep"] if self.lockstep else []))
-        deadline = time.monotonic() + SIM_START_S
-        while not self.watch.clock_heard and not stop.is_set():
-            if self.procs["sim"].poll() is not None or time.monotonic() > deadline:
-                raise MissionError(f"the sim did not start; see {self.out / 'logs' / 'sim.log'}")
-            stop.wait(POLL_S)
+        self._wait_until(lambda: self.watch.clock_heard, "sim", "sim", stop)
         self._start("gcs", "gcs", "--listen", f"udpin:127.0.0.1:{self.mav_port}", "--key", key,
                     "--headless", "--tlog", str(self.out / "mission.tlog"),
                     "--report", str(self.out / "gcs"))  # fmt: skip
         self._start("acoustic", "acoustic", "--scenario", sc, "--connect", ep)
+        self._wait_until(
+            lambda: self.watch.acoustic is not None, "acoustic", "acoustic emulator", stop
+        )
         for r in self.sc.robots:
             self._start_agent(r.id)
+
+    def _wait_until(
+        self, up: Callable[[], bool], name: str, what: str, stop: threading.Event
+    ) -> None:
+        deadline = time.monotonic() + PROCESS_START_S
+        while not up() and not stop.is_set():
+            if self.procs[name].poll() is not None or time.monotonic() > deadline:
+                log = self.out / "logs" / f"{name}.log"
+                raise MissionError(f"the {what} did not start; see {log}")
+            stop.wait(POLL_S)
 
     def _reap(self, rid: int) -> None:
         p = self.procs[f"agent{rid}"]

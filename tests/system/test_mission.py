@@ -13,20 +13,35 @@ import can
 import pytest
 from helpers import SCENARIOS, assert_all_exited_cleanly, robots_toml, run_mission, small_scenario
 
+from protocol.mission_key import write_key
 from protocol.scenario import parse_scenario
 from sim_bridge.mission.launcher import Mission, MissionError
 
 # one robot 4 m from the target: it notices at once and locks alone
 NEAR = small_scenario(robots_toml((42.0, 53.0, 14.0)))
+# robot 1 notices at once, and 2 and 3 join its alliance over the modem
+THREE = small_scenario(robots_toml((42.0, 53.0, 14.0), (55.0, 60.0, 18.0), (30.0, 45.0, 20.0)))
 
 
-def test_mission_runs_every_process_and_reports_the_lock(tmp_path):
-    sc = tmp_path / "near.toml"
-    sc.write_text(NEAR)
-    out = tmp_path / "mission"
-    r = run_mission(sc, out, timeout=300)
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert "locked at" in r.stdout
+@pytest.fixture(scope="module")
+def twice(tmp_path_factory):
+    """THREE's mission run twice in lockstep with one mission key: each run's output
+    directory and what it printed."""
+    d = tmp_path_factory.mktemp("twice")
+    (d / "three.toml").write_text(THREE)
+    write_key(d / "mission.key")
+    outs = []
+    for n in (1, 2):
+        out = d / f"run{n}"
+        r = run_mission(d / "three.toml", out, timeout=300, key=d / "mission.key")
+        assert r.returncode == 0, r.stdout + r.stderr
+        outs.append((out, r.stdout))
+    return outs
+
+
+def test_mission_runs_every_process_and_reports_the_lock(twice):
+    out, stdout = twice[0]
+    assert "locked at" in stdout
     report = json.loads((out / "report.json").read_text())
     assert report["all_locked"] and report["mode"] == "lockstep"
     (target,) = report["targets"]
@@ -56,6 +71,31 @@ def test_mission_runs_every_process_and_reports_the_lock(tmp_path):
         assert (out / "plots" / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     trace = json.loads((out / "trace.json").read_text())
     assert len(trace["robots"]["1"]["truth"]["t"]) > 10
+
+
+def _until(frames: list[can.Message], t: float) -> list[tuple]:
+    return [(f.timestamp, f.arbitration_id, f.is_rx, bytes(f.data)) for f in frames
+            if f.timestamp <= t]  # fmt: skip
+
+
+def test_the_same_mission_twice_in_lockstep_is_the_same_bit_for_bit(twice):
+    # Up to the last lock: after it the processes run on until the launcher, which polls
+    # on the wall clock, stops them.
+    outs = [out for out, _ in twice]
+    reports = [json.loads((o / "report.json").read_text()) for o in outs]
+    traces = [json.loads((o / "trace.json").read_text()) for o in outs]
+    locks = [[(t["locked_at_s"], t["locked_by"]) for t in r["targets"]] for r in reports]
+    assert locks[0] == locks[1]
+    end = max(t for t, _ in locks[0])
+    assert reports[0]["acoustic"]["outcomes"]["delivered"] > 10  # they did talk
+    for rid in ("1", "2", "3"):
+        a, b = (tr["robots"][rid] for tr in traces)
+        for track, values in (("truth", "xyz"), ("ekf", "xyz"), ("stage", "stage")):
+            n = sum(1 for t in a[track]["t"] if t <= end)
+            assert n > 10 and a[track]["t"][:n] == b[track]["t"][:n], (rid, track)
+            assert a[track][values][:n] == b[track][values][:n], (rid, track)
+        frames = [list(can.LogReader(o / "can" / f"robot{rid}.log")) for o in outs]
+        assert _until(frames[0], end) == _until(frames[1], end), rid
 
 
 @pytest.mark.parametrize(
