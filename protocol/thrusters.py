@@ -1,14 +1,15 @@
-"""Typed records for the thruster CAN bus, encoded and decoded by cantools from thrusters.dbc.
+"""Typed records for the thruster CAN bus, encoded and decoded as thrusters.dbc says.
 
-The DBC is the single source of ids, layouts, ranges and cycle times; this module only maps
-records to DBC messages (one table) and holds both directions to the DBC ranges.
+The DBC is the single source of ids, layouts, ranges and cycle times. cantools reads it at
+import; each message's frames are then packed by ``protocol.can_codec`` (checked frame for
+frame against cantools in the tests). This module only maps records to DBC messages (one
+table) and holds both directions to the DBC ranges.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import enum
-import math
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -19,6 +20,8 @@ import can
 import cantools
 from cantools.database.can import Message as DbcMessage
 from cantools.database.can import Signal
+
+from protocol.can_codec import Packer
 
 DBC_PATH = Path(__file__).with_name("thrusters.dbc")
 NUM_THRUSTERS = 4
@@ -155,10 +158,32 @@ def _build() -> tuple[dict[_Key, DbcMessage], dict[int, _Key]]:
 
 
 _TX, _RX = _build()
-# Field converters from the type hints: float, int, bool, or the enum/flag class itself.
-_CONVERT: dict[type, dict[str, Callable[[Any], Any]]] = {
-    cls: typing.get_type_hints(cls) for cls in _TABLE
-}
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """What one message's frames need, looked up once: its record fields in the table's
+    order, their signals, converters (from the type hints: float, int, bool, or the
+    enum/flag class itself) and the packer."""
+
+    fields: tuple[str, ...]
+    signals: tuple[Signal, ...]
+    convert: tuple[Callable[[Any], Any], ...]
+    packer: Packer
+
+
+def _layout(cls: type, msg: DbcMessage) -> _Layout:
+    fields, names = zip(*_TABLE[cls][1].items(), strict=True)
+    hints = typing.get_type_hints(cls)
+    return _Layout(
+        fields,
+        tuple(msg.get_signal_by_name(n) for n in names),
+        tuple(hints[f] for f in fields),
+        Packer(msg, names),
+    )
+
+
+_LAYOUT: dict[_Key, _Layout] = {key: _layout(key[0], msg) for key, msg in _TX.items()}
 
 SETPOINT_IDS: tuple[int, ...] = tuple(
     _TX[ThrusterSetpoint, i].frame_id for i in range(NUM_THRUSTERS)
@@ -174,14 +199,6 @@ SETPOINT_TIMEOUT_S: float = (
 )
 
 
-def _valid(signal: Signal, value: float) -> bool:
-    # Same slack as cantools' strict encode, so whatever decode accepts encode accepts too.
-    slack = abs(signal.scale) * 1e-6
-    if not (math.isfinite(value) and signal.minimum - slack <= value <= signal.maximum + slack):
-        return False
-    return not signal.choices or value in signal.choices
-
-
 def encode(record: Record) -> can.Message:
     """Encode a record as a standard-id data frame; ValueError names any out-of-range signal."""
     cls = type(record)
@@ -191,15 +208,15 @@ def encode(record: Record) -> can.Message:
     msg = _TX.get((cls, thruster))
     if msg is None:
         raise ValueError(f"thruster must be 0..{NUM_THRUSTERS - 1}, got {thruster!r}")
-    values = {sig: getattr(record, field) for field, sig in _TABLE[cls][1].items()}
-    for name, value in values.items():
-        signal = msg.get_signal_by_name(name)
-        if not _valid(signal, value):
-            raise ValueError(
-                f"{msg.name}.{name} = {value!r} is outside "
-                f"[{signal.minimum}, {signal.maximum}] {signal.unit or ''}".rstrip()
-            )
-    data = msg.encode(values, strict=False)  # _valid above is cantools' strict check
+    layout = _LAYOUT[cls, thruster]
+    values = [getattr(record, field) for field in layout.fields]
+    if (bad := layout.packer.invalid(values)) >= 0:
+        signal, value = layout.signals[bad], values[bad]
+        raise ValueError(
+            f"{msg.name}.{signal.name} = {value!r} is outside "
+            f"[{signal.minimum}, {signal.maximum}] {signal.unit or ''}".rstrip()
+        )
+    data = layout.packer.pack(values)
     return can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False)
 
 
@@ -218,11 +235,11 @@ def decode(msg: can.Message) -> Record:
     dbc = _TX[key]
     if len(msg.data) != dbc.length:
         raise CanFrameError("length", f"{dbc.name} is {dbc.length} bytes, got {len(msg.data)}")
-    values = dbc.decode(bytes(msg.data), decode_choices=False)
+    layout = _LAYOUT[key]
+    values = layout.packer.unpack(bytes(msg.data))
+    if (bad := layout.packer.invalid(values)) >= 0:
+        raise CanFrameError("range", f"{dbc.name}.{layout.signals[bad].name} = {values[bad]}")
     fields: dict[str, Any] = {} if thruster is None else {"thruster": thruster}
-    for field, name in _TABLE[cls][1].items():
-        value = values[name]
-        if not _valid(dbc.get_signal_by_name(name), value):
-            raise CanFrameError("range", f"{dbc.name}.{name} = {value}")
-        fields[field] = _CONVERT[cls][field](value)
+    for field, convert, value in zip(layout.fields, layout.convert, values, strict=True):
+        fields[field] = convert(value)
     return cls(**fields)
