@@ -1,13 +1,15 @@
 """The paper mission through the real launcher, in lockstep: its real-time factor, and
 the CPU time each process spends per sim second, which is what bounds it on this machine.
 
-Run as ``python -m bench.bench_mission [--runs N] [--out DIR]``: ``asr-swarm mission
---scenario scenarios/paper.toml`` (lockstep, unpaced: every process of the mission, the
-ground station too), N times one after the other. Prints, per run, sim and wall time,
-the real-time factor and who locked what when; then each process's CPU time, sampled
-from /proc while the mission runs. The steady state is the span between the sim's first
-and last 1 Hz status lines in DIR/logs/sim.log, so process start-up and shut-down are
-left out of the per-sim-second figures and the steady real-time factor.
+Run as ``python -m bench.bench_mission [--runs N] [--out DIR] [--baseline COMMIT]``:
+``asr-swarm mission --scenario scenarios/paper.toml`` (lockstep, unpaced: every process
+of the mission, the ground station too), N times one after the other. Prints, per run,
+sim and wall time, the real-time factor and who locked what when; then each process's
+CPU time, sampled from /proc while the mission runs. The steady state is the span
+between the sim's first and last 1 Hz status lines in DIR/logs/sim.log, so process
+start-up and shut-down are left out of the per-sim-second figures and the steady
+real-time factor. With ``--baseline COMMIT`` the same runs of that commit's code
+(``bench.baseline``) are taken in turn with ours, and the ratios of the two come last.
 """
 
 from __future__ import annotations
@@ -18,11 +20,13 @@ import re
 import tempfile
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from bench.baseline import HERE, Tree, checkout
 from bench.mission_procs import PAPER, ROOT, MissionRun, exit_on_sigterm, run_mission
 
 # "2026-12-13 20:46:46,446 INFO asr.sim: t=97.0 s tick=4850 rtf=2.94 ..."
@@ -116,28 +120,67 @@ def _explain(spans: list[Steady]) -> None:
           f"keeping {busy:.2f} of the {cores} cores busy on average.")  # fmt: skip
 
 
-def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(prog="python -m bench.bench_mission")
-    p.add_argument("--runs", type=int, default=1)
-    p.add_argument("--scenario", type=Path, default=PAPER, help="default: the paper's")
-    p.add_argument("--out", type=Path, help="keep each run's mission directory here")
-    args = p.parse_args(argv)
-    exit_on_sigterm()
-    runs = []
-    with tempfile.TemporaryDirectory() as tmp:
-        base = args.out or Path(tmp)
-        for k in range(1, args.runs + 1):
-            runs.append(run_mission(args.scenario, base / f"{args.scenario.stem}-{k}"))
-        spans = [steady(r) for r in runs]  # from the sim's log, before it is deleted
+def _report(runs: list[MissionRun], spans: list[Steady | None]) -> None:
     _runs_table(runs, spans)
     found = [s for s in spans if s]
     if found:
         _cpu_table(runs, found)
         _explain(found)
-    wall = sum(r.wall_s for r in runs)
+
+
+def _ratios(base: list[Steady | None], here: list[Steady | None], label: str) -> None:
+    def mean(spans: list[Steady | None], f: Callable[[Steady], float]) -> float:
+        return float(np.mean([f(s) for s in spans if s]))
+
+    def rtf(s: Steady) -> float:
+        return s.sim_s / s.wall_s
+
+    def cpu(s: Steady) -> float:
+        return sum(s.cpu_s.values()) / s.sim_s
+
+    print(f"\n**This tree against {label}, runs taken in turn:** steady real-time factor "
+          f"{mean(here, rtf):.2f} against {mean(base, rtf):.2f} "
+          f"(x{mean(here, rtf) / mean(base, rtf):.2f}); CPU s per sim s, all processes, "
+          f"{mean(here, cpu):.3f} against {mean(base, cpu):.3f} "
+          f"(x{mean(here, cpu) / mean(base, cpu):.2f}).")  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(prog="python -m bench.bench_mission")
+    p.add_argument("--runs", type=int, default=1)
+    p.add_argument("--scenario", type=Path, default=PAPER, help="default: the paper's")
+    p.add_argument("--out", type=Path, help="keep each run's mission directory here")
+    p.add_argument("--baseline", metavar="COMMIT",
+                   help="also run COMMIT's own code (a worktree with its own environment), "
+                   "its runs and ours taken in turn")  # fmt: skip
+    args = p.parse_args(argv)
+    if args.runs < 1:
+        p.error("--runs must be at least 1")
+    exit_on_sigterm()
+    trees = [HERE] if args.baseline is None else [checkout(args.baseline), HERE]
+    runs: dict[Tree, list[MissionRun]] = {t: [] for t in trees}
+    spans: dict[Tree, list[Steady | None]] = {t: [] for t in trees}
+    with tempfile.TemporaryDirectory() as tmp:
+        base = args.out or Path(tmp)
+        for k in range(1, args.runs + 1):
+            for tree in trees:
+                # a tree runs its own paper scenario; any other file is given to both
+                own = tree.root / PAPER.relative_to(ROOT)
+                sc = own if args.scenario == PAPER else args.scenario.resolve()
+                out = base / f"{tree.label.replace(' ', '-')}-{args.scenario.stem}-{k}"
+                run = run_mission(sc, out, tree=tree)
+                runs[tree].append(run)
+                spans[tree].append(steady(run))  # from the sim's log, before it is deleted
+    for tree in trees:
+        if len(trees) > 1:
+            print(f"\n### {tree.label}\n")
+        _report(runs[tree], spans[tree])
+    if len(trees) > 1:
+        _ratios(spans[trees[0]], spans[HERE], trees[0].label)
+    wall = sum(r.wall_s for rs in runs.values() for r in rs)
     sc = args.scenario.resolve()
     sc = sc.relative_to(ROOT) if sc.is_relative_to(ROOT) else sc
-    print(f"\n`asr-swarm mission --scenario {sc}` (lockstep), {args.runs} run(s), "
+    print(f"\n`asr-swarm mission --scenario {sc}` (lockstep), {args.runs} run(s) per tree, "
           f"{wall:.0f} s wall in all, {os.cpu_count()} cores; CPU sampled every 0.2 s from "
           "/proc (the last 0.2 s of each process is missed: compare getrusage).")  # fmt: skip
 

@@ -26,12 +26,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Self
 
+from bench.baseline import HERE, ROOT, Tree
 from protocol import topics as T
 from protocol.scenario import parse_scenario
 from protocol.transport.zenoh_config import make_config
 from sim_bridge.mission.procs import stop_processes
 
-ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper.toml"
 ASR = (sys.executable, "-m", "asr_swarm")
 QUIET = ("--log-level", "WARNING")
@@ -286,16 +286,17 @@ def _stop_launcher(p: subprocess.Popen, cpu: CpuSamples) -> None:
                     os.kill(pid, signal.SIGKILL)
 
 
-def run_mission(scenario: Path, out: Path, *args: str) -> MissionRun:
-    """``asr-swarm mission --scenario FILE --out DIR [args]``; its output goes to
-    DIR/launcher.log. Raises RuntimeError if it wrote no report."""
+def run_mission(scenario: Path, out: Path, *args: str, tree: Tree = HERE) -> MissionRun:
+    """``asr-swarm mission --scenario FILE --out DIR [args]``, as ``tree`` runs it (this
+    one unless told); its output goes to DIR/launcher.log. Raises RuntimeError if it wrote
+    no report."""
     out.mkdir(parents=True, exist_ok=True)
     cpu = CpuSamples()
     before = _children_cpu_s()
     t0 = time.monotonic()
     with open(out / "launcher.log", "w") as log:
-        cmd = [*ASR, "mission", "--scenario", str(scenario), "--out", str(out), *args]
-        p = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=log,
+        cmd = tree.command("mission", "--scenario", str(scenario), "--out", str(out), *args)
+        p = subprocess.Popen(cmd, cwd=tree.root, stdin=subprocess.DEVNULL, stdout=log,
                              stderr=subprocess.STDOUT)  # fmt: skip
         try:
             while p.poll() is None:
