@@ -174,7 +174,10 @@ class Agent:
         self._fs_lock = threading.Lock()
         # wall time the loop last took a tick, fresh or a lockstep repeat (a sim that waits
         # for another agent repeats its tick every 0.2 s, so waiting is not stalling);
-        # None until the first: the stall rule does not apply before the loop has run
+        # None until the first: the stall rule does not apply before the loop has run. In
+        # lockstep also None once a tick is done: the world waits for the agent, so only a
+        # loop stuck inside a tick is a stall, not a sim that is slow to send the next one
+        # (a loaded machine starved a sim for 2 s, and every agent stopped its jets)
         self._loop_wall: float | None = None
         self._stop = threading.Event()
         self._watchdog = threading.Thread(target=self._watch, name="stall-watchdog", daemon=True)
@@ -194,6 +197,7 @@ class Agent:
                 if not self.clock.on_tick(tick, arrived):
                     if self.clock.lockstep and tick.tick == self.clock.tick:
                         self.mesh.ack(self.clock.tick, self.can.sent)  # a repeat: re-ack
+                        self._loop_wall = None
                     continue
                 now = self.clock.now(time.monotonic())
                 if not started:
@@ -202,6 +206,7 @@ class Agent:
                 self.scheduler.run_due(now)
                 if self.clock.lockstep:
                     self.mesh.ack(self.clock.tick, self.can.sent)
+                    self._loop_wall = None
                 if now >= duration_s:
                     break
         finally:

@@ -1,7 +1,8 @@
 """The stall failsafe: a watchdog outside the agent's loop trips it when the loop takes no
 tick for ``stall_timeout_s`` wall seconds, disables the thrusters itself (the loop is
 blocked), reports it like any rule, and clears when the loop runs again; a lockstep sim
-that repeats its tick while it waits for another agent is not a stall."""
+that repeats its tick while it waits for another agent is not a stall, nor is one silent
+between ticks."""
 
 from __future__ import annotations
 
@@ -150,3 +151,28 @@ def test_a_lockstep_sim_repeating_its_tick_is_not_a_stall(agent_on_bus):
         assert agent.tripped.stall == 0 and agent.stall_watchdog == 0
     finally:
         ticking.set()
+
+
+def test_in_lockstep_a_silent_sim_is_not_a_stall_but_a_stuck_tick_is(agent_on_bus):
+    # The world waits for the agent in lockstep: a sim that sends nothing between two
+    # ticks (starved on a loaded machine) must not stop the jets; a loop stuck in a tick must.
+    agent, _ = agent_on_bus
+    blocked, release = threading.Event(), threading.Event()
+    fast = agent.fast_task.run
+
+    def fast_that_blocks(t: float) -> None:
+        if blocked.is_set():
+            release.wait()
+        fast(t)
+
+    agent.fast_task.run = fast_that_blocks
+    try:
+        agent.mesh.ticks.put((time.monotonic(), m.Clock(0, 0.0, DT, "lockstep", 1.0)))
+        assert wait_until(lambda: agent.fast_task.runs == 1, 10)
+        time.sleep(3 * TIMEOUT_S)  # no tick, no repeat
+        assert agent.tripped.stall == 0 and agent.stall_watchdog == 0
+        blocked.set()
+        agent.mesh.ticks.put((time.monotonic(), m.Clock(1, DT, DT, "lockstep", 1.0)))
+        assert wait_until(lambda: agent.tripped.stall == 1, 5), "the stuck tick did not trip"
+    finally:
+        release.set()
