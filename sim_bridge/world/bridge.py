@@ -31,6 +31,9 @@ from sim_bridge.world.sensors import SensorSuite
 log = logging.getLogger("asr.sim")
 
 REANNOUNCE_S = 0.2  # lockstep: repeat a tick's announcement this often while waiting
+# lockstep: an ack wakes the barrier; this is how often it looks at the buses besides
+# (frames on vcan travel apart from the acks; on asr_zenoh they come before them)
+BARRIER_LOOK_S = 0.002
 _TOPIC_OF = {
     m.Imu: T.IMU,
     m.Depth: T.DEPTH,
@@ -71,6 +74,7 @@ class SimBridge:
         self.can_dropped = dict.fromkeys(self.ids, 0)
         self.rejected: Counter[str] = Counter()  # by topic; reported as one mesh_rejected
         self._acks: deque[m.ClockAck] = deque()
+        self._acked = threading.Event()  # set by each ack, so the barrier sleeps till one
         self._faults: deque[m.FaultCommand] = deque()
         self._can_loss: dict[int, tuple[float, float]] = {}  # robot -> (rate, until)
         self._timed = sorted(
@@ -84,11 +88,15 @@ class SimBridge:
         self._clock_pub = pub(T.CLOCK.key())
         self._stats_pub = pub(T.SIM_STATS.key())
         self._subs = [
-            T.CLOCK_ACK.subscribe(session, self._acks.append, rejected=self.rejected),
+            T.CLOCK_ACK.subscribe(session, self._on_ack, rejected=self.rejected),
             T.FAULTS.subscribe(session, self._faults.append, rejected=self.rejected),
         ]
 
     # ----------------------------------------------------------------- mesh input
+    def _on_ack(self, ack: m.ClockAck) -> None:
+        self._acks.append(ack)
+        self._acked.set()
+
     def _drain_acks(self) -> None:
         while self._acks:
             a = self._acks.popleft()
@@ -199,6 +207,7 @@ class SimBridge:
         n_dropped = len(self.barrier.dropped)
         repeat_at = time.monotonic() + REANNOUNCE_S
         while not stop.is_set():
+            self._acked.clear()  # before draining: an ack after this wakes the wait below
             self._drain_acks()
             now = time.monotonic()
             if self.barrier.ready(self.tick, now, self.can_received):
@@ -208,7 +217,7 @@ class SimBridge:
             if now >= repeat_at:  # an agent that joined late missed the announcement
                 repeat_at = now + REANNOUNCE_S
                 self.announce()
-            stop.wait(0.0005)
+            self._acked.wait(BARRIER_LOOK_S)  # not a busy poll: the agents need the cores
             for rid, bus in self.buses.items():  # frames may be what we wait for
                 self._can_in(rid, bus)
         return False
