@@ -101,9 +101,8 @@ def drain(bus: can.BusABC) -> list[thrusters.ThrusterSetpoint]:
     return out
 
 
-def test_a_blocked_fast_loop_trips_stall_disables_the_thrusters_and_clears(agent_on_bus):
-    agent, esc = agent_on_bus
-    agent.armed = True  # flying: the watchdog's frames are the ones that disable the jets
+def block_fast_loop(agent: Agent) -> tuple[threading.Event, threading.Event]:
+    """The fast loop blocks in its next run once ``blocked`` is set, until ``release`` is."""
     blocked, release = threading.Event(), threading.Event()
     fast = agent.fast_task.run
 
@@ -113,6 +112,13 @@ def test_a_blocked_fast_loop_trips_stall_disables_the_thrusters_and_clears(agent
         fast(t)
 
     agent.fast_task.run = fast_that_blocks
+    return blocked, release
+
+
+def test_a_blocked_fast_loop_trips_stall_disables_the_thrusters_and_clears(agent_on_bus):
+    agent, esc = agent_on_bus
+    agent.armed = True  # flying: the watchdog's frames are the ones that disable the jets
+    blocked, release = block_fast_loop(agent)
     ticking = threading.Event()
     feed_ticks(agent, ticking)
     try:
@@ -157,15 +163,7 @@ def test_in_lockstep_a_silent_sim_is_not_a_stall_but_a_stuck_tick_is(agent_on_bu
     # The world waits for the agent in lockstep: a sim that sends nothing between two
     # ticks (starved on a loaded machine) must not stop the jets; a loop stuck in a tick must.
     agent, _ = agent_on_bus
-    blocked, release = threading.Event(), threading.Event()
-    fast = agent.fast_task.run
-
-    def fast_that_blocks(t: float) -> None:
-        if blocked.is_set():
-            release.wait()
-        fast(t)
-
-    agent.fast_task.run = fast_that_blocks
+    blocked, release = block_fast_loop(agent)
     try:
         agent.mesh.ticks.put((time.monotonic(), m.Clock(0, 0.0, DT, "lockstep", 1.0)))
         assert wait_until(lambda: agent.fast_task.runs == 1, 10)
