@@ -10,13 +10,16 @@ out), S seconds (default 40) are measured from the agents' AgentStatus and the s
 SimStats. N holds if no task of any robot overran its budget in that window and the
 sim's real-time factor, its own (since its start) and over the window, is at least
 0.98. Stops after the first N that does not hold (``--all``: tries every N); prints a
-table, with the overruns by task, and the answer.
+table, with the overruns by task, and the answer. ``--baseline COMMIT``: before each N of
+ours, that commit's own code measured by its own bench_capacity (``bench.baseline``; our
+decoder may not read its messages), its rows printed after ours.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import subprocess
 import sys
 import tempfile
 import time
@@ -26,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.baseline import Tree, checkout
 from bench.mission_procs import (
     Mesh,
     Procs,
@@ -194,17 +198,39 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seconds", type=float, default=40.0, help="measured, per N")
     p.add_argument("--robots", default=",".join(map(str, NS)), help="the N to try, in order")
     p.add_argument("--all", action="store_true", help="go on after an N that does not hold")
+    p.add_argument("--baseline", metavar="COMMIT",
+                   help="before each N of ours, the same N measured by COMMIT's own code and "
+                   "its own bench_capacity (a worktree with its own environment)")  # fmt: skip
     args = p.parse_args(argv)
     exit_on_sigterm()
+    base = checkout(args.baseline) if args.baseline else None
     rows: list[Row] = []
+    base_tables: list[list[str]] = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in (int(x) for x in args.robots.split(",")):
+            if base is not None:
+                base_tables.append(_baseline_table(base, n, args.seconds))
             t0 = time.monotonic()
             rows.append(measure(n, args.seconds, Path(tmp)))
             print(f"N = {n}: {time.monotonic() - t0:.0f} s wall", file=sys.stderr)
-            if not (rows[-1].holds or args.all):
+            base_holds = bool(base_tables) and "| yes |" in "".join(base_tables[-1][2:])
+            if not (rows[-1].holds or base_holds or args.all):
                 break
     _print(rows, args.seconds)
+    if base is not None:
+        print(f"\n{base.label}, measured by its own bench_capacity, each N just before ours:\n")
+        head = next((t[:2] for t in base_tables if len(t) > 2), [])
+        print("\n".join(head + [line for t in base_tables for line in t[2:]]))
+
+
+def _baseline_table(tree: Tree, n: int, seconds: float) -> list[str]:
+    """N robots as ``tree``'s own bench_capacity measures them (its messages need not be
+    ours to decode): the lines of the table it printed, its header first."""
+    cmd = [str(tree.python), "-m", "bench.bench_capacity", "--robots", str(n),
+           "--seconds", f"{seconds:g}"]  # fmt: skip
+    out = subprocess.run(cmd, cwd=tree.root, capture_output=True, text=True).stdout
+    table = [line for line in out.splitlines() if line.startswith("|")]
+    return table if len(table) > 2 else ["", "", f"| {n} | its bench printed no table |"]
 
 
 if __name__ == "__main__":

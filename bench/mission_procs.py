@@ -243,7 +243,9 @@ class CpuSamples:
         self.take(root, "launcher", now)
         for pid in children(root):
             name = self.names.get(pid) or process_name(pid)
-            if name is not None:
+            # "mission": a child forked but not yet exec'd still has the launcher's command
+            # line; named then, an agent's CPU went under "mission" for the whole run
+            if name is not None and name != "mission":
                 self.take(pid, name, now)
 
     def last(self) -> dict[str, float]:
