@@ -8,6 +8,7 @@ import subprocess
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import can
 import pytest
@@ -25,18 +26,21 @@ THREE = small_scenario(robots_toml((42.0, 53.0, 14.0), (55.0, 60.0, 18.0), (30.0
 
 @pytest.fixture(scope="module")
 def twice(tmp_path_factory):
-    """THREE's mission run twice in lockstep with one mission key: each run's output
+    """THREE's mission run twice in lockstep with one mission key, both at once (in
+    lockstep the load must not matter, and it halves the wait): each run's output
     directory and what it printed."""
     d = tmp_path_factory.mktemp("twice")
     (d / "three.toml").write_text(THREE)
     write_key(d / "mission.key")
-    outs = []
-    for n in (1, 2):
-        out = d / f"run{n}"
-        r = run_mission(d / "three.toml", out, timeout=300, key=d / "mission.key")
-        assert r.returncode == 0, r.stdout + r.stderr
-        outs.append((out, r.stdout))
-    return outs
+    with ThreadPoolExecutor(2) as pool:
+        runs = list(pool.map(lambda n: _three(d, d / f"run{n}"), (1, 2)))
+    return runs
+
+
+def _three(d, out):
+    r = run_mission(d / "three.toml", out, timeout=300, key=d / "mission.key")
+    assert r.returncode == 0, r.stdout + r.stderr
+    return out, r.stdout
 
 
 def test_mission_runs_every_process_and_reports_the_lock(twice):
