@@ -33,7 +33,6 @@ from protocol.transport.zenoh_config import make_config
 from sim_bridge.mission.procs import stop_processes
 
 PAPER = ROOT / "scenarios" / "paper.toml"
-ASR = (sys.executable, "-m", "asr_swarm")
 QUIET = ("--log-level", "WARNING")
 STOP_WAIT_S = 20.0  # a process told to stop gets this long before SIGKILL
 LAUNCHER_STOP_WAIT_S = 60.0  # the launcher stops its own processes, then writes its plots
@@ -116,7 +115,8 @@ class Procs(_Closing):
         self.procs: list[subprocess.Popen] = []
 
     def start(self, *args: str, stdout: int | IO[Any] | None = None) -> subprocess.Popen:
-        p = subprocess.Popen([*ASR, *args], cwd=ROOT, stdin=subprocess.DEVNULL, stdout=stdout)
+        p = subprocess.Popen(HERE.command(*args), cwd=HERE.root, stdin=subprocess.DEVNULL,
+                             stdout=stdout)  # fmt: skip
         self.procs.append(p)
         return p
 

@@ -19,7 +19,7 @@ class Packer:
     """Pack and unpack one message's signals, in the order of ``names``."""
 
     def __init__(self, msg: DbcMessage, names: Sequence[str]) -> None:
-        self.name, self.length = msg.name, msg.length
+        self.length = msg.length
         self._sigs: list[tuple[int, int, int, float, float]] = []
         self._ranges: list[tuple[float, float, frozenset[int] | None]] = []
         for name in names:
