@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: mission test test-slow test-faults lint bench mutation study
+.PHONY: mission test test-slow test-faults test-vcan test-vcan-quick lint bench mutation study
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -52,3 +52,12 @@ mission: $(STAMP)
 study: $(STAMP)
 	$(VENV)/bin/asr-swarm study --scenario scenarios/paper.toml \
 		--methods iabc-paper,iabc,abc,pso,homing,bayes,lawnmower,levy,solo --runs 100 --out out/study
+
+# The vcan tests (none skipped) and a short paper mission on the kernel's vcan, inside a
+# VM whose kernel has it (scripts/vcan-vm.sh: root, for apt and qemu). About 10 min under
+# software emulation; test-vcan-quick, the tests alone, about 2 (CI runs it).
+test-vcan: $(STAMP)
+	scripts/vcan-vm.sh scripts/vm/suite.sh
+
+test-vcan-quick: $(STAMP)
+	scripts/vcan-vm.sh scripts/vm/suite.sh tests

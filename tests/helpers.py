@@ -3,9 +3,13 @@ runs it. Imported by name (pytest puts ``tests/`` on the path, see pyproject.tom
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
+
+import pytest
 
 # the launcher's, for the tests too
 from sim_bridge.mission.procs import free_port as free_port
@@ -53,3 +57,41 @@ def assert_all_exited_cleanly(report: dict, out: Path) -> None:
         if (out / "logs" / f"{name}.log").exists()
     )
     assert not bad, f"{bad}{logs}"
+
+
+@contextlib.contextmanager
+def vcan_link(name: str) -> Iterator[str]:
+    """The vcan interface ``name``, up; made (and removed after) when it is missing.
+    Skips the test, with the kernel's reason, where vcan cannot be made."""
+    made = False
+    if not Path(f"/sys/class/net/{name}").exists():
+        try:
+            r = subprocess.run(["ip", "link", "add", "dev", name, "type", "vcan"],
+                               capture_output=True, text=True, timeout=10)  # fmt: skip
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            pytest.skip(f"vcan unavailable: {exc}")
+        if r.returncode != 0:
+            pytest.skip(f"vcan unavailable: {(r.stderr or r.stdout).strip()}")
+        made = True
+    try:
+        subprocess.run(["ip", "link", "set", "up", name], check=True, timeout=10)
+        yield name
+    finally:
+        if made:
+            subprocess.run(["ip", "link", "delete", "dev", name], check=False, timeout=10)
+
+
+def truth_listener(endpoint: str) -> tuple[object, object, list]:
+    """A Zenoh session on ``endpoint`` gathering robot 1's truth samples into a list:
+    (session, subscriber, samples); close the session when done."""
+    import zenoh
+
+    from protocol import topics as T
+    from protocol.transport.zenoh_config import make_config
+
+    session = zenoh.open(make_config(connect=[endpoint]))
+    seen: list = []
+    sub = session.declare_subscriber(
+        T.TRUTH.key(1), lambda s: seen.append(T.TRUTH.decode(s.payload.to_bytes()))
+    )
+    return session, sub, seen

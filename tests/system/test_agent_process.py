@@ -10,14 +10,11 @@ import time
 
 import numpy as np
 import pytest
-import zenoh
-from helpers import ONE_ROBOT, free_port
+from helpers import ONE_ROBOT, free_port, truth_listener
 
 from protocol import mavlink as mp
-from protocol import topics as T
 from protocol.mission_key import write_key
 from protocol.transport.mavlink_link import open_link, send_command
-from protocol.transport.zenoh_config import make_config
 
 
 class Procs:
@@ -52,15 +49,6 @@ def procs():
     ps = Procs()
     yield ps
     ps.stop()
-
-
-def truth_listener(endpoint):
-    session = zenoh.open(make_config(connect=[endpoint]))
-    seen: list = []
-    sub = session.declare_subscriber(
-        T.TRUTH.key(1), lambda s: seen.append(T.TRUTH.decode(s.payload.to_bytes()))
-    )
-    return session, sub, seen
 
 
 def test_agent_reaches_a_goal_in_lockstep(tmp_path, procs):

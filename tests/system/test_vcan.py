@@ -9,7 +9,7 @@ from pathlib import Path
 import can
 import can.util
 import pytest
-from helpers import ROOT
+from helpers import ROOT, vcan_link
 
 from protocol.scenario.schema import RobotModel
 from protocol.thrusters import (
@@ -29,24 +29,8 @@ ROBOT = 0  # open_bus(0) -> vcan0
 
 @pytest.fixture(scope="module")
 def vcan0():
-    created = False
-    if not Path("/sys/class/net/vcan0").exists():
-        try:
-            r = subprocess.run(
-                ["ip", "link", "add", "dev", "vcan0", "type", "vcan"],
-                capture_output=True,
-                text=True,
-                timeout=10,
-            )
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            pytest.skip(f"vcan unavailable: {exc}")
-        if r.returncode != 0:
-            pytest.skip(f"vcan unavailable: {(r.stderr or r.stdout).strip()}")
-        created = True
-    subprocess.run(["ip", "link", "set", "up", "vcan0"], check=True, timeout=10)
-    yield "vcan0"
-    if created:
-        subprocess.run(["ip", "link", "delete", "dev", "vcan0"], check=False, timeout=10)
+    with vcan_link("vcan0") as name:
+        yield name
 
 
 def _socketcan(channel: str) -> can.BusABC:
