@@ -60,8 +60,9 @@ from firmware_py.search import BrainConfig, BrainInput, EventKind, TargetFlag, m
 from protocol import mavlink as mp
 from protocol import messages as m
 from protocol import thrusters
+from protocol import topics as T
 from protocol.acoustic import Stage, StatusFlag
-from protocol.clock import TickClock
+from protocol.clock import ClockError, TickClock
 from protocol.thrusters import CanFrameError, EscFault, EscHeartbeat, EscStatus
 
 log = logging.getLogger("asr.agent")
@@ -193,8 +194,13 @@ class Agent:
                     arrived, tick = self.mesh.ticks.get(timeout=0.1)
                 except queue.Empty:  # no tick yet: look at ``stop`` again
                     continue
+                try:
+                    fresh = self.clock.on_tick(tick, arrived)
+                except ClockError:  # not the sim's: it neither runs the loop nor shows it live
+                    self.mesh.rejected[T.CLOCK.name] += 1
+                    continue
                 self._loop_wall = time.monotonic()
-                if not self.clock.on_tick(tick, arrived):
+                if not fresh:
                     if self.clock.lockstep and tick.tick == self.clock.tick:
                         self.mesh.ack(self.clock.tick, self.can.sent)  # a repeat: re-ack
                         self._loop_wall = None

@@ -4,11 +4,13 @@ In the manner of PX4's uORB topics, each topic is a named, documented contract. 
 live under one prefix; per-robot keys carry the robot id. ``Topic.encode`` and
 ``Topic.decode`` are the only way messages go on and off the mesh, and ``decode``
 raises MessageError (never anything else) for bytes that are not a valid message.
-``Topic.subscribe`` is the one way to read a topic: it counts what does not decode.
+``Topic.subscribe`` is the one way to read a topic: it counts what does not decode, or
+what the reader refuses.
 """
 
 from __future__ import annotations
 
+import logging
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -17,11 +19,13 @@ from typing import TYPE_CHECKING, Generic, TypeVar
 import msgspec
 
 from protocol import messages as m
+from protocol.errors import InputError
 
 if TYPE_CHECKING:  # only the caller's session is used here: the wire format needs no Zenoh
     import zenoh
 
 PREFIX = "asr"
+log = logging.getLogger("asr.mesh")
 
 M = TypeVar("M", bound=msgspec.Struct)
 
@@ -82,23 +86,30 @@ class Topic(Generic[M]):
         *,
         robot_id: int | None = None,
         rejected: Counter[str] | None = None,
+        check: Callable[[M], object] | None = None,
     ) -> zenoh.Subscriber:
         """Hand every message on this topic to ``sink``, on Zenoh's network thread: a sink
         must be quick and never wait on the mesh.
 
         ``robot_id`` picks one robot's key; without it, every robot's (``wildcard()``).
-        Bytes that do not decode, and messages the sink refuses by raising MessageError,
-        are dropped and counted in ``rejected[self.name]`` (if given): raised on Zenoh's
+        Bytes that do not decode, messages ``check`` raises InputError on, and messages the
+        sink refuses by raising MessageError, are dropped and counted in
+        ``rejected[self.name]`` (if given), the first with a warning: raised on Zenoh's
         thread they would only be logged there. Returns the subscriber, to undeclare.
         """
         key = self.wildcard() if robot_id is None else self.key(robot_id)
 
         def take(sample: zenoh.Sample) -> None:
             try:
-                sink(self.decode(sample.payload.to_bytes()))
-            except MessageError:
+                msg = self.decode(sample.payload.to_bytes())
+                if check is not None:
+                    check(msg)
+                sink(msg)
+            except (MessageError, InputError) as exc:
                 if rejected is not None:
                     rejected[self.name] += 1
+                    if rejected[self.name] == 1:
+                        log.warning("refused on %s: %s (the rest are counted)", key, exc)
 
         # On the thread that reads the link, not Zenoh's default of a Python thread per
         # subscriber: so messages reach the sinks in the order they were sent, across

@@ -1,5 +1,6 @@
 """The scenario file (DESIGN.md §6): schema, strict loader, and Eq. 1."""
 
+from protocol.scenario.checks import check_fault
 from protocol.scenario.errors import ScenarioError
 from protocol.scenario.loader import load_scenario, parse_scenario
 from protocol.scenario.schema import (
@@ -76,6 +77,7 @@ __all__ = [
     "Signal",
     "Target",
     "World",
+    "check_fault",
     "intensity",
     "load_scenario",
     "parse_scenario",

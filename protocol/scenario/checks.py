@@ -7,7 +7,7 @@ Each check raises ScenarioError naming the key (a path such as ``robots[2].posit
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Collection, Iterable
 
 from protocol.acoustic import SIZES
 from protocol.scenario.errors import ScenarioError
@@ -16,6 +16,7 @@ from protocol.scenario.schema import (
     MODEM_PROFILES,
     SENSOR_NAMES,
     AcousticPartition,
+    Fault,
     Scenario,
     SensorDropout,
     Vec3,
@@ -211,33 +212,40 @@ def _check_faults(sc: Scenario) -> None:
     ids = {rb.id for rb in sc.robots}
     for i, f in enumerate(sc.faults):
         key = f"faults[{i}]"
-        _non_negative(f"{key}.at_s", f.at_s)
+        check_fault(f, ids, key)
         if f.at_s >= sc.limits.max_time_s:
             raise ScenarioError(
                 f"{key}.at_s",
                 f"{f.at_s} s is not before limits.max_time_s ({sc.limits.max_time_s})",
             )
-        if hasattr(f, "duration_s"):
-            _positive(f"{key}.duration_s", f.duration_s)
-        for name in ("rate", "p_gb", "p_bg", "loss_good", "loss_bad"):
-            if hasattr(f, name):
-                _fraction(f"{key}.{name}", getattr(f, name))
-        if hasattr(f, "rate_hz"):
-            _positive(f"{key}.rate_hz", f.rate_hz)
-        for name in ("delay_s", "jitter_s"):
-            if hasattr(f, name):
-                _non_negative(f"{key}.{name}", getattr(f, name))
-        if getattr(f, "bits", 1) < 1:
-            raise ScenarioError(f"{key}.bits", "must be at least 1")
-        robot = getattr(f, "robot", None)
-        if robot is not None and robot not in ids:
-            raise ScenarioError(f"{key}.robot", f"no robot has id {robot}")
-        if isinstance(f, SensorDropout) and f.sensor not in SENSOR_NAMES:
-            raise ScenarioError(
-                f"{key}.sensor", f"unknown sensor '{f.sensor}'; one of {', '.join(SENSOR_NAMES)}"
-            )
-        if isinstance(f, AcousticPartition):
-            _check_groups(f"{key}.groups", f.groups, ids)
+
+
+def check_fault(f: Fault, robot_ids: Collection[int], key: str = "fault") -> None:
+    """Raise ScenarioError for the first impossible value of one fault. The same rules for
+    a scenario's ``[[faults]]`` and for a fault sent at run time on ``asr/faults``, where
+    one unchecked (a NaN delay, an unknown sensor) crashed the sim or silenced the modems."""
+    _non_negative(f"{key}.at_s", f.at_s)
+    if hasattr(f, "duration_s"):
+        _positive(f"{key}.duration_s", f.duration_s)
+    for name in ("rate", "p_gb", "p_bg", "loss_good", "loss_bad"):
+        if hasattr(f, name):
+            _fraction(f"{key}.{name}", getattr(f, name))
+    if hasattr(f, "rate_hz"):
+        _positive(f"{key}.rate_hz", f.rate_hz)
+    for name in ("delay_s", "jitter_s"):
+        if hasattr(f, name):
+            _non_negative(f"{key}.{name}", getattr(f, name))
+    if getattr(f, "bits", 1) < 1:
+        raise ScenarioError(f"{key}.bits", "must be at least 1")
+    robot = getattr(f, "robot", None)
+    if robot is not None and robot not in robot_ids:
+        raise ScenarioError(f"{key}.robot", f"no robot has id {robot}")
+    if isinstance(f, SensorDropout) and f.sensor not in SENSOR_NAMES:
+        raise ScenarioError(
+            f"{key}.sensor", f"unknown sensor '{f.sensor}'; one of {', '.join(SENSOR_NAMES)}"
+        )
+    if isinstance(f, AcousticPartition):
+        _check_groups(f"{key}.groups", f.groups, set(robot_ids))
 
 
 def _check_groups(key: str, groups: list[list[int]], ids: set[int]) -> None:

@@ -35,10 +35,15 @@ import numpy as np
 
 from protocol import messages as m
 from protocol import topics as T
-from protocol.clock import TickClock
-from protocol.scenario import Scenario
+from protocol.clock import AckCheck, ClockError, TickClock
+from protocol.scenario import Scenario, check_fault
 from sim_bridge.acoustic.channel import AcousticChannel, Delivery
 from sim_bridge.acoustic.faults import from_fault
+
+# An agent's modem task runs at 5 Hz and hands over a few frames a run: sixteen a tick is
+# more than any brain sends. Acks may come before the tick they answer reaches us.
+MAX_MODEM_FRAMES_PER_TICK = 16
+ACK_LEAD_TICKS = 64
 
 log = logging.getLogger("asr.acoustic")
 
@@ -56,22 +61,30 @@ class AcousticEmulator:
             r.id: r.position_m for r in sc.robots
         }
         self.tx_seen = dict.fromkeys(self.ids, 0)
-        self.tx_acked = dict.fromkeys(self.ids, 0)
+        # what each agent says it has sent to its modem, judged before it is waited for
+        self.acks = AckCheck(MAX_MODEM_FRAMES_PER_TICK, lead=ACK_LEAD_TICKS)
         self.acked_tick = dict.fromkeys(self.ids, -2)  # the last tick each agent finished
         self.counters: Counter[str] = Counter()
         self._last_t = 0.0
         self.clock = TickClock()
         self.t = 0.0
         self.lateness: deque[float] = deque(maxlen=100_000)  # sim seconds, per delivery
-        self.rejected: Counter[str] = Counter()  # by topic: mesh input that did not decode
+        self.rejected: Counter[str] = Counter()  # by topic: mesh input refused
         subs: list[tuple[T.Topic, Callable[[Any], object]]] = [
             (T.ACOUSTIC_TX, self._on_tx),
             (T.TRUTH, self._on_truth),
             (T.CLOCK, self._ticks.put),
             (T.CLOCK_ACK, self._on_ack),
-            (T.FAULTS, self._faults.append),
         ]
         self._subs = [t.subscribe(session, sink, rejected=self.rejected) for t, sink in subs]
+        self._subs.append(
+            T.FAULTS.subscribe(
+                session,
+                self._faults.append,
+                rejected=self.rejected,
+                check=lambda c: check_fault(c.fault, self.ids),  # as a scenario's faults
+            )
+        )
         self._rx = {i: session.declare_publisher(T.ACOUSTIC_RX.key(i)) for i in self.ids}
         self._stats = session.declare_publisher(T.ACOUSTIC_STATS.key())
 
@@ -88,9 +101,11 @@ class AcousticEmulator:
             self.positions[msg.id] = msg.position_m
 
     def _on_ack(self, msg: m.ClockAck) -> None:
-        if msg.id in self.tx_acked:
-            self.tx_acked[msg.id] = max(self.tx_acked[msg.id], msg.modem_frames)
-            self.acked_tick[msg.id] = max(self.acked_tick[msg.id], msg.tick)
+        if msg.id not in self.tx_seen or not self.acks.take(
+            msg.id, msg.tick, msg.modem_frames, self.clock.tick
+        ):
+            raise T.MessageError(T.CLOCK_ACK.name, "refused")  # counted by subscribe
+        self.acked_tick[msg.id] = max(self.acked_tick[msg.id], msg.tick)
 
     # ---------------------------------------------------------------- one step
     def advance(self, t: float, lockstep: bool, tick: int = 0) -> None:
@@ -139,7 +154,7 @@ class AcousticEmulator:
         deadline = time.monotonic() + self.wait_s
         in_step = [i for i in self.ids if self.acked_tick[i] >= tick - 2]
         while any(
-            self.acked_tick[i] < tick - 1 or self.tx_seen[i] < self.tx_acked[i] for i in in_step
+            self.acked_tick[i] < tick - 1 or self.tx_seen[i] < self.acks.frames(i) for i in in_step
         ):
             if time.monotonic() >= deadline:
                 # Frames that never came (sent before we subscribed, or by an agent since
@@ -147,11 +162,9 @@ class AcousticEmulator:
                 # would wait for them too.
                 self.counters["lockstep_tx_timeouts"] += 1
                 for i in self.ids:
-                    if self.tx_seen[i] < self.tx_acked[i]:
-                        self.counters["lockstep_tx_written_off"] += (
-                            self.tx_acked[i] - self.tx_seen[i]
-                        )
-                        self.tx_seen[i] = self.tx_acked[i]
+                    if self.tx_seen[i] < (acked := self.acks.frames(i)):
+                        self.counters["lockstep_tx_written_off"] += acked - self.tx_seen[i]
+                        self.tx_seen[i] = acked
                 return
             time.sleep(0.0002)
 
@@ -169,6 +182,9 @@ class AcousticEmulator:
                 # a repeat comes while the sim waits for the agents: nothing new to do
                 fresh = clock.on_tick(tick, time.monotonic())
             except queue.Empty:
+                tick, fresh = None, False
+            except ClockError:
+                self.rejected[T.CLOCK.name] += 1
                 tick, fresh = None, False
             if not clock.started:
                 continue

@@ -22,7 +22,7 @@ import numpy as np
 
 from protocol import messages as m
 from protocol import topics as T
-from protocol.scenario import CanLoss, Scenario, SensorDropout
+from protocol.scenario import CanLoss, Scenario, SensorDropout, check_fault
 from sim_bridge.world.clock import Barrier, Pacer
 from sim_bridge.world.esc import EscEmulator
 from sim_bridge.world.physics import Physics
@@ -89,7 +89,12 @@ class SimBridge:
         self._stats_pub = pub(T.SIM_STATS.key())
         self._subs = [
             T.CLOCK_ACK.subscribe(session, self._on_ack, rejected=self.rejected),
-            T.FAULTS.subscribe(session, self._faults.append, rejected=self.rejected),
+            T.FAULTS.subscribe(
+                session,
+                self._faults.append,
+                rejected=self.rejected,
+                check=lambda c: check_fault(c.fault, self.ids),  # as a scenario's faults
+            ),
         ]
 
     # ----------------------------------------------------------------- mesh input
@@ -100,8 +105,8 @@ class SimBridge:
     def _drain_acks(self) -> None:
         while self._acks:
             a = self._acks.popleft()
-            if a.id in self.escs:
-                self.barrier.ack(a.id, a.tick, a.can_frames)
+            if a.id not in self.escs or not self.barrier.ack(a.id, a.tick, a.can_frames, self.tick):
+                self.rejected[T.CLOCK_ACK.name] += 1
 
     # ----------------------------------------------------------------- faults
     def _apply_fault(self, f: object) -> None:

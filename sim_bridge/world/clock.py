@@ -17,6 +17,8 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+from protocol.clock import AckCheck
+
 
 @dataclass
 class Pacer:
@@ -39,6 +41,9 @@ class Pacer:
 
 
 JOIN_TIMEOUT_S = 60.0
+# An agent sends a round of four set-points per fast-loop run (50 Hz), and its stall
+# watchdog a round more: sixteen rounds a tick is more than any --tick-hz allows.
+MAX_CAN_FRAMES_PER_TICK = 64
 
 
 @dataclass
@@ -47,16 +52,21 @@ class Barrier:
     expected: set[int] = field(default_factory=set)  # agents awaited before they first ack
     join_timeout_s: float = JOIN_TIMEOUT_S  # wall seconds an expected agent may take to start
     members: dict[int, int] = field(default_factory=dict)  # id -> last tick acked
-    can_frames: dict[int, int] = field(default_factory=dict)  # id -> CAN frames it has sent
+    # what each agent says it has sent on its CAN bus, judged before it is waited for
+    acks: AckCheck = field(default_factory=lambda: AckCheck(MAX_CAN_FRAMES_PER_TICK))
     dropped: list[tuple[int, int]] = field(default_factory=list)  # (id, tick) reports
     _waiting_since: float | None = None
 
-    def ack(self, robot_id: int, tick: int, can_frames: int = 0) -> None:
+    def ack(self, robot_id: int, tick: int, can_frames: int, now_tick: int) -> bool:
+        """Take an agent's ack of ``tick`` (``now_tick`` is the tick being stepped);
+        False for one that cannot be an agent's (``AckCheck``), which changes nothing."""
+        if not self.acks.take(robot_id, tick, can_frames, now_tick):
+            return False
         self.members[robot_id] = max(tick, self.members.get(robot_id, -1))
-        self.can_frames[robot_id] = max(can_frames, self.can_frames.get(robot_id, 0))
         if robot_id in self.expected:
             self.expected.discard(robot_id)
             self._waiting_since = None  # a join is progress: the wait starts again from it
+        return True
 
     def missing(self, tick: int, can_received: Mapping[int, int]) -> set[int]:
         """Agents (registered or expected) that have not acknowledged ``tick``, or whose
@@ -64,7 +74,7 @@ class Barrier:
         late = {
             i
             for i, last in self.members.items()
-            if last < tick or can_received.get(i, 0) < self.can_frames.get(i, 0)
+            if last < tick or can_received.get(i, 0) < self.acks.frames(i)
         }
         return late | self.expected
 
