@@ -59,9 +59,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--duration must be > 0, got {args.duration}")
     key = load_key(args.key) if args.key else default_key()
     from groundstation.station import Station
+    from protocol.transport.mavlink_link import MavlinkPortError
 
     try:
         station = Station(args.listen, key, args.out, args.tlog, link_id=args.link_id)
+    except MavlinkPortError as exc:
+        raise InputError(f"--listen {exc}: is another ground station running?") from None
     except Exception as exc:  # pymavlink raises OSError, ValueError or its own for bad URLs
         raise InputError(f"--listen {args.listen} / --out {args.out}: {exc}") from None
     stop_on_signals(station.stop)

@@ -3,6 +3,10 @@
 Pure: ``Monitor.feed(t, msg, signature)`` takes one received frame at wall time ``t`` (s)
 and ``Monitor.tick(t)`` judges the links; both update the per-robot state and return the
 events they logged. No I/O, no clock: the shells (``groundstation.station``) supply both.
+
+Only frames signed with the mission key make the picture. The others are counted by
+sender and signature (``untrusted``) and noted once each, but change nothing: unsigned
+HEARTBEAT and STATUSTEXT frames used to put a phantom robot 99 and a fake lock in it.
 """
 
 from __future__ import annotations
@@ -119,6 +123,7 @@ class Monitor:
         self.robots: dict[int, Robot] = {}
         self.targets: list[Target] = []
         self.log: list[LogEvent] = []
+        self.untrusted: dict[int, Counter[Signature]] = {}  # sysid -> frames left out
 
     def note(self, t: float, sysid: int, kind: str, text: str, **fields: Any) -> LogEvent:
         """Add an event to the log (also used by the shells for commands sent)."""
@@ -132,6 +137,9 @@ class Monitor:
         if sysid not in mp.ROBOT_SYSIDS:
             return []  # the GCS's own sysid, or a broadcast id
         start = len(self.log)
+        if signature is not Signature.SIGNED:
+            self._untrusted(t, sysid, signature)
+            return self.log[start:]
         r = self.robots.get(sysid)
         if r is None:
             r = self.robots[sysid] = Robot(sysid, t, t)
@@ -162,6 +170,16 @@ class Monitor:
             r.missed += (seq - r.last_seq - 1) % 256
         r.last_seq = seq
         r.received += 1
+
+    def _untrusted(self, t: float, sysid: int, signature: Signature) -> None:
+        counts = self.untrusted.setdefault(sysid, Counter())
+        counts[signature] += 1
+        r = self.robots.get(sysid)
+        if r is not None:
+            self._signature(t, r, signature)  # a robot we know: its frames have turned
+        elif counts[signature] == 1:
+            self.note(t, sysid, "untrusted", f"frames from {sysid} left out: {signature.value}",
+                      signature=signature.value)  # fmt: skip
 
     def _signature(self, t: float, r: Robot, signature: Signature) -> None:
         r.signatures[signature] += 1

@@ -53,6 +53,10 @@ def summary(monitor: Monitor, t0: float, t_end: float) -> dict[str, Any]:
             for tg in monitor.targets
         ],
         "events": events,
+        "untrusted": {
+            str(sysid): {sig.value: n for sig, n in counts.items()}
+            for sysid, counts in sorted(monitor.untrusted.items())
+        },
     }
 
 

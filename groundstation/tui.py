@@ -52,6 +52,12 @@ def robots_table(m: Monitor, t: float) -> Table:
             f"{r.loss_pct:.1f}",
             r.last_ack or "-",
         )
+    if m.untrusted:  # frames left out of the picture: the operator should know they come
+        tb.caption = "left out, not signed with the mission key: " + ", ".join(
+            f"{n} {sig.value} from {sysid}"
+            for sysid, counts in sorted(m.untrusted.items())
+            for sig, n in sorted(counts.items())
+        )
     return tb
 
 

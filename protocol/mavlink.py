@@ -206,6 +206,7 @@ class Refusal(StrEnum):
     UNSUPPORTED = "unsupported"  # not in COMMANDS (or sent as COMMAND_INT)
     BAD_PARAM = "bad param"
     NOT_NOW = "not now"  # valid, but not in this stage or state (e.g. start while disarmed)
+    NOT_GCS = "not the ground station"  # signed, but by another system (a robot holds the key)
 
 
 REFUSAL_RESULT: dict[Refusal, int] = {
@@ -214,6 +215,7 @@ REFUSAL_RESULT: dict[Refusal, int] = {
     Refusal.UNSUPPORTED: mav.MAV_RESULT_UNSUPPORTED,
     Refusal.BAD_PARAM: mav.MAV_RESULT_DENIED,
     Refusal.NOT_NOW: mav.MAV_RESULT_TEMPORARILY_REJECTED,
+    Refusal.NOT_GCS: mav.MAV_RESULT_DENIED,
 }
 
 # --- STATUSTEXT events -----------------------------------------------------------------

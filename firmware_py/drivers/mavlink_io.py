@@ -78,8 +78,10 @@ class MavlinkIO:
         return m.MavlinkCounts(sum(self.sent.values()), dict(self.received()), dict(self.commands))
 
     # ---------------------------------------------------------------- commands in
-    def poll(self, handle: Handler, budget: int = 20) -> None:
-        """Read what has arrived (at most ``budget`` frames) and answer every command."""
+    def poll(self, handle: Handler, budget: int = 1000) -> None:
+        """Read all that has arrived and answer every command. ``budget`` bounds the frames
+        taken in one run: far more than a ground station sends in 0.1 s, so a run drains
+        the socket (twenty a run used to leave a flood's backlog growing)."""
         for _ in range(budget):
             frame = self.link.recv(0.0)
             if frame is None:

@@ -9,13 +9,22 @@ from its header (the MAVLINK_IFLAG_SIGNED bit says a signature is present) and
 ``msg.get_signed()`` (True only when the signature checked out), then applies the policy:
 frames without a good signature are dropped unless ``accept_unsigned`` admits their type,
 and commands always come through, marked, so a robot can refuse them with COMMAND_ACK.
+
+UDP links parse each datagram on its own: pymavlink parses a byte stream, so a datagram
+that ends inside a frame used to swallow the ones after it, and thirty 23-byte partial
+headers a second starved a robot's MAVLink input. A new signed stream must be stamped
+after the link was opened (a captured command replayed to a freshly started agent was
+accepted up to 59 s later). A ``udpin`` link refuses a port another process has bound
+(a second ground station used to take every datagram), and stops sending to a client
+silent for ``CLIENT_TIMEOUT_S`` (one datagram used to make it a recipient for ever).
 """
 
 from __future__ import annotations
 
 import os
+import socket
 import time
-from collections import Counter, defaultdict
+from collections import Counter, defaultdict, deque
 from collections.abc import Collection
 from enum import StrEnum
 from typing import NamedTuple
@@ -27,10 +36,19 @@ os.environ["MAVLINK_DIALECT"] = "common"
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavcommon
 
-from protocol.mavlink import COMMAND_MESSAGES, COMMANDS, ROBOT_COMPID, Refusal
+from protocol.errors import InputError
+from protocol.mavlink import (
+    COMMAND_MESSAGES,
+    COMMANDS,
+    GCS_COMPID,
+    GCS_SYSID,
+    ROBOT_COMPID,
+    Refusal,
+)
 from protocol.mission_key import parse_key
 
 SIGNING_EPOCH = 1420070400  # 2015-01-01 00:00:00 UTC, where MAVLink signing time starts
+CLIENT_TIMEOUT_S = 5.0  # a udpin peer silent this long is sent nothing more (robots: 5 Hz)
 
 
 def signing_timestamp(unix_time: float | None = None) -> int:
@@ -49,6 +67,8 @@ class _SigningMAVLink(mavcommon.MAVLink):
         self.signing.timestamp = max(self.signing.timestamp, signing_timestamp())
         super().send(mavmsg, force_mavlink1)
 
+    not_before = 0  # signing time: a new stream stamped earlier is refused
+
     def check_signature(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
         # pymavlink stores a frame's timestamp before it checks the signature, so one forged
         # frame with a far-future timestamp would make every genuine frame of that stream
@@ -56,6 +76,8 @@ class _SigningMAVLink(mavcommon.MAVLink):
         stream = (msgbuf[-13], src_system, src_component)
         stamps = self.signing.stream_timestamps
         before = stamps.get(stream)
+        if before is None and int.from_bytes(msgbuf[-12:-6], "little") < self.not_before:
+            return False  # pymavlink would take a new stream up to a minute old
         ok = super().check_signature(msgbuf, src_system, src_component)
         if not ok:
             if before is None:
@@ -109,6 +131,9 @@ class Link:
         self.keyed = keyed
         self._accept_unsigned = accept_unsigned
         self.signature_counts: defaultdict[int, Counter[Signature]] = defaultdict(Counter)
+        self._per_datagram = isinstance(conn, mavutil.mavudp)
+        self._decoded: deque[mavcommon.MAVLink_message] = deque()  # from the last datagram
+        self.datagrams: Counter[str] = Counter()  # UDP: "read", and "no frame" in one
 
     @property
     def mav(self) -> mavcommon.MAVLink:
@@ -131,7 +156,7 @@ class Link:
         """
         deadline = time.monotonic() + timeout
         while True:
-            msg = self.conn.recv_msg()
+            msg = self._next_message()
             if msg is None:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
@@ -144,6 +169,22 @@ class Link:
             self.signature_counts[msg.get_srcSystem()][signature] += 1
             if self._admits(msg, signature):
                 return Frame(msg, signature)
+
+    def _next_message(self) -> mavcommon.MAVLink_message | None:
+        if not self._per_datagram:
+            return self.conn.recv_msg()  # a stream: pymavlink's own parser
+        while not self._decoded:
+            data = self.conn.recv()  # one datagram; mavudp notes its sender as a client
+            if not data:
+                return None
+            self.datagrams["read"] += 1
+            msgs = _parse_datagram(self.conn.mav, data)
+            if not any(msg.get_msgId() >= 0 for msg in msgs):
+                self.datagrams["no frame"] += 1
+            for msg in msgs:
+                self.conn.post_message(msg)
+            self._decoded.extend(msgs)
+        return self._decoded.popleft()
 
     def _admits(self, msg: mavcommon.MAVLink_message, signature: Signature) -> bool:
         # Robots share the ground station's UDP port, so each hears the commands for all.
@@ -173,6 +214,32 @@ def _use_common_v2() -> None:
     if mavutil.current_dialect != "common" or mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
         os.environ["MAVLINK20"] = "1"
         mavutil.set_dialect("common")
+
+
+def _parse_datagram(mav: mavcommon.MAVLink, data: bytes) -> list[mavcommon.MAVLink_message]:
+    """Every frame in one datagram, and nothing carried over to the next: the parser's
+    buffer (public attributes of pymavlink's generated codec) starts empty each time."""
+    mav.buf, mav.buf_index, mav.have_prefix_error = bytearray(), 0, False
+    mav.expected_length = mavcommon.HEADER_LEN_V1 + 2
+    return mav.parse_buffer(data) or []
+
+
+def _refuse_bound_port(url: str) -> None:
+    # mavutil binds a udpin port with SO_REUSEADDR, which lets a second process bind it
+    # too and take the datagrams; a bind without it fails where another socket holds it.
+    kind, _, addr = url.partition(":")
+    if kind not in ("udpin", "udp"):
+        return
+    host, _, port = addr.rpartition(":")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        try:
+            probe.bind((host, int(port)))
+        except OSError as exc:
+            raise MavlinkPortError(f"{url}: UDP port {port} is taken ({exc.strerror})") from None
+
+
+class MavlinkPortError(InputError):
+    """A MAVLink listening port that another process has bound."""
 
 
 def _decode_all(_mav: mavcommon.MAVLink, _msg_id: int) -> bool:
@@ -206,9 +273,12 @@ def open_link(
     if key is not None:
         key = parse_key(key, "signing key")
     _use_common_v2()
-    conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid)
+    _refuse_bound_port(url)
+    conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid,
+                                      udp_timeout=CLIENT_TIMEOUT_S)  # fmt: skip
     conn.mav = _SigningMAVLink(conn, srcSystem=sysid, srcComponent=compid)
     conn.mav.robust_parsing = True
+    conn.mav.not_before = signing_timestamp()
     if key is not None:
         conn.setup_signing(
             key,
@@ -255,6 +325,8 @@ def check_command(frame: Frame) -> Refusal | None:
         return Refusal.UNSIGNED
     if frame.signature is not Signature.SIGNED:
         return Refusal.BAD_SIGNATURE  # includes UNCHECKED: a keyless link trusts no command
+    if (frame.msg.get_srcSystem(), frame.msg.get_srcComponent()) != (GCS_SYSID, GCS_COMPID):
+        return Refusal.NOT_GCS  # every robot holds the key: a robot must not command another
     if frame.msg.get_type() != "COMMAND_LONG" or frame.msg.command not in COMMANDS:
         return Refusal.UNSUPPORTED
     return None

@@ -123,8 +123,23 @@ def test_unsigned_and_bad_signatures_are_recorded():
     assert ev[0].fields == {"signature": "bad"}
     assert m.robots[2].as_json(2.0)["signature"] == "bad"
     assert m.robots[2].signatures == {S: 1, Signature.UNSIGNED: 1, Signature.BAD: 1}
-    bad_first = Robot(3)
-    assert "signature" in kinds(m.feed(3.0, bad_first.heartbeat(), Signature.BAD))
+    assert m.robots[2].stage is not None and m.untrusted == {2: {Signature.UNSIGNED: 1,
+                                                                 Signature.BAD: 1}}  # fmt: skip
+
+
+def test_frames_not_signed_with_the_mission_key_stay_out_of_the_picture():
+    """Issue 16: unsigned HEARTBEAT and STATUSTEXT frames put a phantom robot 99 and a fake
+    lock into the station."""
+    m, phantom = Monitor(), Robot(99)
+    ev = m.feed(0.0, phantom.heartbeat(), Signature.UNSIGNED)
+    assert kinds(ev) == ["untrusted"] and "left out: unsigned" in ev[0].text
+    locked = mp.locked_text((42.0, 53.0, 10.0))
+    ev = m.feed(0.5, phantom.frame("statustext", locked.severity, locked.text.encode()),
+                Signature.UNSIGNED)  # fmt: skip
+    assert ev == [] and m.robots == {} and m.targets == []  # noted once, then counted
+    m.feed(1.0, phantom.heartbeat(), Signature.BAD)
+    assert m.untrusted == {99: {Signature.UNSIGNED: 2, Signature.BAD: 1}}
+    assert m.tick(30.0) == []  # nothing to lose either
 
 
 def test_ground_station_frames_are_not_robots():

@@ -49,10 +49,12 @@ from protocol.mavlink import (
     system_status,
 )
 from protocol.mission_key import KeyFileError, default_key
+from protocol.transport import mavlink_link
 from protocol.transport.mavlink_link import (
     SIGNING_EPOCH,
     Frame,
     Link,
+    MavlinkPortError,
     Signature,
     check_command,
     open_link,
@@ -414,6 +416,7 @@ def test_command_set_and_results():
     unknown = mav.MAVLink_command_long_message(
         1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 0, 0, 0, 0, 0, 0, 0
     )
+    unknown._header = mav.MAVLink_header(unknown.id, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
     assert check_command(Frame(unknown, Signature.SIGNED)) is Refusal.UNSUPPORTED
     assert check_command(Frame(unknown, Signature.UNCHECKED)) is Refusal.BAD_SIGNATURE
 
@@ -422,3 +425,92 @@ def test_signing_timestamp_units():
     assert signing_timestamp(SIGNING_EPOCH) == 0
     assert signing_timestamp(SIGNING_EPOCH + 1.5) == 150_000
     assert signing_timestamp(0) == 0
+
+
+# --- Attacks (issue 16) ----------------------------------------------------------------
+
+
+@pytest.mark.security
+def test_partial_headers_cost_only_their_own_datagrams(net):
+    """A 23-byte datagram starting FD FF 01 (a header announcing 255 payload bytes) used to
+    swallow the datagrams after it, and 30 a second starved the robot's MAVLink input."""
+    robot_port = net.robot.conn.port.getsockname()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as flood:
+        for i in range(30):
+            flood.sendto(b"\xfd\xff\x01" + bytes(20), robot_port)
+            send_command(net.gcs, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, i % 2)
+    got = [recv_type(net.robot, "COMMAND_LONG") for _ in range(30)]
+    assert all(f.trusted and check_command(f) is None for f in got)
+    assert [f.msg.param1 for f in got] == [i % 2 for i in range(30)]
+    assert net.robot.datagrams["no frame"] == 30
+
+
+@pytest.mark.security
+def test_a_robot_refuses_commands_from_anyone_but_the_ground_station(net):
+    """Every robot holds the mission key; before, robot 2 could arm robot 1."""
+    robot2 = net.open(net.to_robot_url, 2, ROBOT_COMPID, KEY)
+    send_command(robot2, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    frame = recv_type(net.robot, "COMMAND_LONG")
+    assert frame.trusted and check_command(frame) is Refusal.NOT_GCS
+    assert REFUSAL_RESULT[Refusal.NOT_GCS] == mav.MAV_RESULT_DENIED
+    assert len(refused_text(400, Refusal.NOT_GCS).text) <= STATUSTEXT_LEN
+
+
+@pytest.mark.security
+def test_a_captured_command_is_refused_by_a_robot_started_after_it(net):
+    """pymavlink takes a new signing stream up to a minute old: a signed ARM captured
+    before an agent started was accepted by it up to 59 s later."""
+    send_command(net.gcs, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    captured = bytes(recv_type(net.robot, "COMMAND_LONG").msg.get_msgbuf())
+    time.sleep(0.01)  # the restarted robot's link opens after the capture
+    restarted = net.open(f"udpin:127.0.0.1:{free_port(socket.SOCK_DGRAM)}", 1, ROBOT_COMPID, KEY)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.sendto(captured, restarted.conn.port.getsockname())
+    replay = recv_type(restarted, "COMMAND_LONG")
+    assert replay.signature is Signature.BAD and check_command(replay) is Refusal.BAD_SIGNATURE
+    fresh = net.open(f"udpout:127.0.0.1:{restarted.conn.port.getsockname()[1]}",
+                     GCS_SYSID, GCS_COMPID, KEY, link_id=1)  # fmt: skip
+    send_command(fresh, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert recv_type(restarted, "COMMAND_LONG").trusted  # a stream begun since is taken
+
+
+@pytest.mark.security
+def test_a_second_listener_on_a_bound_port_is_refused(net):
+    """mavutil binds with SO_REUSEADDR: a second ground station on the port started and
+    took every datagram."""
+    with pytest.raises(MavlinkPortError, match="is taken"):
+        open_link(net.gcs_url, GCS_SYSID, GCS_COMPID, KEY)
+    net.robot.mav.heartbeat_send(**heartbeat_fields(Stage.IDLE, armed=False))
+    assert recv_type(net.gcs, "HEARTBEAT").trusted  # the first listener keeps its datagrams
+
+
+@pytest.mark.security
+def test_a_silent_peer_stops_getting_the_ground_stations_frames(monkeypatch):
+    """One datagram to the ground station's port made pymavlink send that peer every frame
+    after it, for ever."""
+    monkeypatch.setattr(mavlink_link, "CLIENT_TIMEOUT_S", 0.5)
+    url = f"udpin:127.0.0.1:{free_port(socket.SOCK_DGRAM)}"
+    with open_link(url, GCS_SYSID, GCS_COMPID, KEY, accept_unsigned=True) as gcs, \
+         open_link("udpout:" + url.removeprefix("udpin:"), 1, ROBOT_COMPID, KEY) as robot, \
+         socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as peer:  # fmt: skip
+        peer.settimeout(0.2)
+        peer.sendto(b"hello", gcs.conn.port.getsockname())
+        robot.mav.heartbeat_send(**heartbeat_fields(Stage.IDLE, armed=False))
+        recv_type(gcs, "HEARTBEAT")
+
+        def peer_hears() -> bool:
+            gcs.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            try:
+                while True:
+                    peer.recvfrom(300)
+                    return True
+            except TimeoutError:
+                return False
+
+        assert peer_hears()
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:  # the robot stays in touch, the peer does not
+            robot.mav.heartbeat_send(**heartbeat_fields(Stage.IDLE, armed=False))
+            gcs.recv(0.05)
+        assert not peer_hears()
+        assert recv_type(robot, "HEARTBEAT").msg.get_srcSystem() == GCS_SYSID

@@ -264,3 +264,29 @@ def test_bad_input_is_one_line_and_status_two(tmp_path, args):
                        capture_output=True, text=True, timeout=30)  # fmt: skip
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+@pytest.mark.security
+def test_a_second_station_on_the_port_is_refused_and_a_phantom_stays_out(swarm):
+    """Issue 16: a second ``gcs`` on the port took every datagram; an unsigned HEARTBEAT
+    from system 99 put a phantom robot in the picture."""
+    gcs = swarm["gcs"]
+    robots_up(gcs)
+    listen = next(a for a in gcs.proc.args if a.startswith("udpin:"))
+    r = subprocess.run([sys.executable, "-m", "asr_swarm", "gcs", "--headless", "--listen", listen,
+                        "--duration", "2"], capture_output=True, text=True, timeout=30)  # fmt: skip
+    assert r.returncode == 2 and "is taken" in r.stderr and len(r.stderr.splitlines()) == 1
+
+    from pymavlink import mavutil
+
+    os.environ["MAVLINK20"] = "1"
+    phantom = mavutil.mavlink_connection("udpout:" + listen.removeprefix("udpin:"),
+                                         source_system=99)  # fmt: skip
+    start = len(gcs.lines)
+    for _ in range(3):
+        phantom.mav.heartbeat_send(12, 12, 0, 0, 4)  # a submarine, active: unsigned
+        time.sleep(0.1)
+    phantom.close()
+    left_out = gcs.wait_event(10, start, id=99, event="untrusted")
+    assert left_out is not None, gcs.lines[-5:]
+    assert gcs.wait_event(2, start, id=99, event="appeared") is None
