@@ -208,6 +208,7 @@ class Agent:
                 now = self.clock.now(time.monotonic())
                 if not started:
                     self.scheduler.start(self.clock.t)  # the task grid sits on the ticks
+                    self.brain.keys.epoch = self.clock.epoch  # the frames bind to the mission
                     started = True
                 self.scheduler.run_due(now)
                 if self.clock.lockstep:

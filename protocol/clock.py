@@ -8,9 +8,9 @@ A tick that cannot be the sim's is refused (``ClockError``) and changes nothing:
 forged ``Clock(tick = 2**62)`` used to stop every agent's loop for as long as it lasted.
 The sim stamps tick n at ``n * dt`` with a fixed ``dt`` and mode, sends every tick in
 order, and repeats only the last; so a tick is refused when its time is not its number
-times its step, goes back, jumps more than a sim second ahead, or changes the step or the
-mode. The first tick taken cannot be judged so: that one only the mesh's authentication
-can vouch for.
+times its step, goes back, jumps more than a sim second ahead, or changes the step, the
+mode or the mission's epoch. The first tick taken cannot be judged so: that one only the
+mesh's authentication can vouch for.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ class TickClock:
     speedup: float = 1.0
     lockstep: bool = False
     mode: str = ""
+    epoch: int = 0
     _wall: float = 0.0
 
     @property
@@ -50,7 +51,7 @@ class TickClock:
         if msg.tick == self.tick:
             return False
         self.tick, self.t, self.dt, self.speedup = msg.tick, msg.t, msg.dt, msg.speedup
-        self.mode, self.lockstep = msg.mode, msg.mode == "lockstep"
+        self.mode, self.lockstep, self.epoch = msg.mode, msg.mode == "lockstep", msg.epoch
         self._wall = wall
         return True
 
@@ -68,6 +69,8 @@ class TickClock:
             raise ClockError(
                 f"step or mode changed ({msg.dt} s {msg.mode}, was {self.dt} s {self.mode})"
             )
+        if msg.epoch != self.epoch:
+            raise ClockError(f"epoch changed ({msg.epoch}, was {self.epoch}): another mission")
         if msg.tick < self.tick:
             raise ClockError(f"tick {msg.tick} goes back (the last was {self.tick})")
         if (msg.tick - self.tick) * self.dt > MAX_JUMP_S + 1e-9:

@@ -74,6 +74,7 @@ class Clock(_Msg):
     dt: float
     mode: str  # "realtime", "speedup" or "lockstep"
     speedup: float
+    epoch: int = 0  # the mission's, drawn by the sim at its start: binds the acoustic frames
 
 
 class ClockAck(_Msg):

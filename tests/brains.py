@@ -7,10 +7,11 @@ from collections.abc import Callable
 import numpy as np
 
 from firmware_py.search import BrainConfig, BrainInput, SearchParams, SignalModel, make_brain
-from protocol.acoustic import decode
+from protocol.acoustic import FrameKeys
 from protocol.mission_key import default_key
 
 KEY = default_key()
+KEYS = FrameKeys(KEY)  # epoch 0, as a brain's until its host sets one
 PAPER_SIGNAL = SignalModel(
     i_max=100.0, i_min=0.0, dis_min_m=1.0, dis_max_m=30.0, notice=3.4, lock=50.0
 )
@@ -64,7 +65,7 @@ class Net:
         self.inbox = {i: [] for i in self.brains}
         for src, frames in outboxes.items():
             for f in frames:
-                msg = decode(f, KEY)
+                msg = KEYS.decode(f, self.t)
                 self.sent.append((self.t, src, msg))
                 for dst in self.brains:
                     if dst != src and not drop(src, dst, msg):

@@ -11,7 +11,9 @@ A cruising robot leaves the spheres of targets that other alliances hold to them
 (``_claim``: where the cruise shares what it hears at all), until the target is locked
 or nothing has been heard of its alliance for ``share_max_age_s``.
 Frames are idempotent: a duplicate (same source and sequence within DEDUP_S) is
-dropped, and LOCKED ends an alliance whoever sent it.
+dropped, and LOCKED ends an alliance whoever sent it. Frames are tagged with the keys of
+their window of sim time (``protocol.acoustic.keys``): DEDUP_S covers the two windows a
+frame is accepted in, so a replay is refused at any age.
 """
 
 from __future__ import annotations
@@ -52,7 +54,7 @@ from firmware_py.search.types import (
 )
 from protocol import acoustic as ac
 
-DEDUP_S = 60.0
+DEDUP_S = 2 * ac.WINDOW_S
 LOCK_Z = 1.645  # the lock's confidence: one-sided 95%
 ANNOUNCE_PERIODS = 10  # a lock is repeated with STATUS for at most this many periods
 
@@ -82,6 +84,8 @@ class Brain:
     ) -> None:
         self.cfg = config
         self.modem = modem  # off: nothing is sent and nothing heard (the solo ablation)
+        # the host sets the mission's epoch (the agent: from the sim's clock)
+        self.keys = ac.FrameKeys(config.key)
         self.id = config.robot_id
         # a slow modem stretches the timings and paces the frames (schedule.py, outbox.py);
         # with the modem off there is nothing to pace
@@ -156,7 +160,7 @@ class Brain:
         for cls, fields in self.outbox.release(t):
             msg = cls(src=self.id, seq=self._seq, **fields)
             self._seq = ac.SEQ.wrap(self._seq + 1)
-            self._out.append(ac.encode(msg, self.cfg.key))
+            self._out.append(self.keys.encode(msg, t))
             self.counters.frames_out += 1
         assert self.goal is not None
         return BrainOutput(self.goal.point, self.cfg.speed_m_s, tuple(self._out), self.stage)
@@ -375,7 +379,7 @@ class Brain:
     def _receive(self, raw: bytes, t: float) -> None:
         self.counters.frames_in += 1
         try:
-            msg = ac.decode(raw, self.cfg.key)
+            msg = self.keys.decode(raw, t)
         except ac.FrameError as exc:
             self.counters.rejects[str(exc.reason)] += 1
             return

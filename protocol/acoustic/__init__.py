@@ -2,12 +2,14 @@
 
 ``encode(msg, key)`` makes a frame of a fixed size per message type (at most
 ``MAX_FRAME_BYTES``); ``decode(data, key)`` returns the message or raises ``FrameError``.
+Senders and receivers use the key of a frame's window of sim time (``FrameKeys``).
 The field specs a sender needs (``POSITION``, ``INTENSITY``, ...) clamp a value into
 their range, so no sender restates the ranges.
 """
 
 from protocol.acoustic.codec import MAX_FRAME_BYTES, SIZES, VERSION, decode, encode
 from protocol.acoustic.fields import FrameError, Reason, quantisation_error
+from protocol.acoustic.keys import WINDOW_S, FrameKeys, window_key
 from protocol.acoustic.messages import (
     COST,
     FITNESS,
@@ -48,9 +50,11 @@ __all__ = [
     "TARGET_NUMBER",
     "TRIALS",
     "VERSION",
+    "WINDOW_S",
     "Award",
     "Bid",
     "FrameError",
+    "FrameKeys",
     "Locked",
     "Message",
     "Notice",
@@ -64,4 +68,5 @@ __all__ = [
     "decode",
     "encode",
     "quantisation_error",
+    "window_key",
 ]

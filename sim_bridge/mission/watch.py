@@ -17,7 +17,7 @@ from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 
 from protocol import messages as m
-from protocol.acoustic import FrameError, Locked, decode
+from protocol.acoustic import FrameError, FrameKeys, Locked
 from protocol.scenario import Scenario, radius_for
 
 TRACK_PERIOD_S = 0.5  # truth is kept at 2 Hz: enough for the plots, small for trace.json
@@ -50,6 +50,9 @@ class Watch:
     locked_at: dict[int, tuple[float, int]] = field(default_factory=dict)  # target -> (t, by)
     _locks_judged: set[tuple[int, float]] = field(default_factory=set, init=False)
 
+    def __post_init__(self) -> None:
+        self.keys = FrameKeys(self.key)  # its epoch comes with the sim's clock
+
     def end(self) -> None:
         """The mission is over: sim time and the robots' truth stop here, while the
         processes stop (a paced sim runs on meanwhile); their final counters still come."""
@@ -57,6 +60,7 @@ class Watch:
 
     def on_clock(self, c: m.Clock) -> None:
         self.clock_heard = True
+        self.keys.epoch = c.epoch
         if not self.ended:
             self.t = max(self.t, c.t)
 
@@ -95,7 +99,7 @@ class Watch:
 
     def on_tx(self, tx: m.AcousticTx) -> None:
         try:
-            frame = decode(tx.frame, self.key)
+            frame = self.keys.decode(tx.frame, tx.t)
         except FrameError:
             return
         if not isinstance(frame, Locked):

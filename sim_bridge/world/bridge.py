@@ -11,6 +11,7 @@ modules; this is the shell that wires them to Zenoh and CAN.
 from __future__ import annotations
 
 import logging
+import secrets
 import threading
 import time
 from collections import Counter, deque
@@ -66,6 +67,9 @@ class SimBridge:
         self.dt = 1.0 / opts.tick_hz
         self.tick = 0
         self.t = 0.0
+        # this mission's, on every tick: the agents bind their acoustic frames to it, so a
+        # frame from another run (with the same key) is refused (protocol/acoustic/keys.py)
+        self.epoch = secrets.randbits(63)
         self.rng = np.random.default_rng([sc.seed, 4242])
         self.pacer = Pacer(opts.speedup)
         expected = set(self.ids) if opts.lockstep and opts.expect_agents else set()
@@ -182,7 +186,7 @@ class SimBridge:
             if self.opts.speedup == 1
             else "speedup"
         )
-        clock = m.Clock(self.tick, self.t, self.dt, mode, self.opts.speedup)
+        clock = m.Clock(self.tick, self.t, self.dt, mode, self.opts.speedup, self.epoch)
         self._clock_pub.put(T.CLOCK.encode(clock))
 
     # ----------------------------------------------------------------- the loop

@@ -15,7 +15,7 @@ from helpers import SCENARIOS
 from firmware_py.agent import Agent
 from firmware_py.config import from_scenario
 from protocol import messages as m
-from protocol.acoustic import Stage, Status, StatusFlag, encode
+from protocol.acoustic import FrameKeys, Stage, Status, StatusFlag, encode
 from protocol.mission_key import default_key
 from protocol.scenario import load_scenario
 from protocol.transport.zenoh_config import make_config
@@ -43,7 +43,7 @@ def make_agent():
 
 
 def frames() -> list[bytes]:
-    good = encode(Status(2, 1, (1.0, 2.0, 3.0), Stage.CRUISE, StatusFlag(0)), KEY)
+    good = FrameKeys(KEY).encode(Status(2, 1, (1.0, 2.0, 3.0), Stage.CRUISE, StatusFlag(0)), 0.0)
     forged = encode(Status(2, 2, (1.0, 2.0, 3.0), Stage.CRUISE, StatusFlag(0)), bytes(32))
     corrupted = bytes([good[0] ^ 0x01]) + good[1:]
     return [good, forged, corrupted, b"\x00"]

@@ -233,11 +233,9 @@ def test_late_bid_is_ignored():
     leader = net.brains[1]
     before = dict(leader.alliances.bids.get((1, 0), {}))
     # the held bid arrives now, after the deadline
-    from brains import KEY
+    from brains import KEYS
 
-    from protocol.acoustic import encode
-
-    leader._receive(encode(held[0], KEY), net.t)
+    leader._receive(KEYS.encode(held[0], net.t), net.t)
     assert leader.alliances.bids.get((1, 0), {}) == before
 
 

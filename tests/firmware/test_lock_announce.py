@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from brains import KEY, Net, config
+from brains import KEYS, Net, config
 
 from firmware_py.search import BrainInput, make_brain
 from firmware_py.search.brain import ANNOUNCE_PERIODS
-from protocol.acoustic import Locked, Status, TargetRef, encode
+from protocol.acoustic import Locked, Status, TargetRef
 
 POS = {1: (40.0, 50.0, 10.0), 2: (45.0, 45.0, 12.0), 3: (60.0, 60.0, 30.0)}
 
@@ -62,7 +62,7 @@ def test_one_target_locked_twice_is_explained_and_counted_once():
     here = (50.0, 60.0, 40.0)  # 12 m from the locks, as a second target nearby may be
     twice = [Locked(1, 0, TargetRef(1, 0), (50.0, 48.0, 40.0), 55.0),
              Locked(2, 0, TargetRef(2, 0), (51.5, 48.5, 40.0), 52.0)]  # fmt: skip
-    frames = tuple(encode(m, KEY) for m in twice)
+    frames = tuple(KEYS.encode(m, 0.0) for m in twice)
     brain.step(BrainInput(t=0.0, position=here, yaw_rad=0.0, intensity=None, sonar=None,
                           sonar_max_m=10.0, frames=frames))  # fmt: skip
     assert brain._known_locks() == 1 and len(brain.targets) == 2

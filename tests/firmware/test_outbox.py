@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from brains import KEY, Net, config
+from brains import KEY, KEYS, Net, config
 
 from firmware_py.search import BrainInput, make_brain
 from firmware_py.search.outbox import Outbox, Rule
@@ -127,7 +127,7 @@ def test_a_paced_brain_sends_only_in_its_own_slot_one_frame_a_slot():
         t = 0.5 * k
         out = brain.step(BrainInput(t=t, position=(50.0, 50.0, 50.0), yaw_rad=0.0,
                                     intensity=0.0, sonar=None, sonar_max_m=10.0))  # fmt: skip
-        sent += [(t, ac.decode(f, KEY)) for f in out.frames]
+        sent += [(t, KEYS.decode(f, t)) for f in out.frames]
     assert sent, "a cruising robot still sends STATUS"
     for t, msg in sent:
         phase = t % RATE0.cycle_s
@@ -152,7 +152,7 @@ def test_a_status_share_heard_is_a_status_and_a_share_to_the_receiver():
     for k, msg in enumerate((notice, both)):
         brain.step(BrainInput(t=float(k), position=(90.0, 90.0, 90.0), yaw_rad=0.0,
                               intensity=0.0, sonar=None, sonar_max_m=10.0,
-                              frames=(ac.encode(msg, KEY),)))  # fmt: skip
+                              frames=(KEYS.encode(msg, float(k)),)))  # fmt: skip
     assert brain.knowledge.peer_positions(1.0, 60.0).tolist() == [[41.0, 42.0, 43.0]]  # STATUS
     assert brain._peer_locks[1] == 1
     info = brain.targets[(1, 1)]  # SHARE: the alliance's best estimate, tracked by everyone
@@ -165,7 +165,7 @@ def test_a_paced_capturing_brain_bundles_its_status_with_its_share():
     for k in range(2400):  # 20 min at 0.5 s: it notices at once, and searches on its own
         out = brain.step(BrainInput(t=0.5 * k, position=(50.0, 50.0, 50.0), yaw_rad=0.0,
                                     intensity=5.0, sonar=None, sonar_max_m=10.0))  # fmt: skip
-        sent += [ac.decode(f, KEY) for f in out.frames]
+        sent += [KEYS.decode(f, 0.5 * k) for f in out.frames]
     kinds = [type(m) for m in sent]
     assert ac.StatusShare in kinds and brain.outbox.counts["bundled"] == kinds.count(ac.StatusShare)
     for m in sent:

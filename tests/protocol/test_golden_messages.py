@@ -57,9 +57,14 @@ GOLDEN = [
         + (b"\x93" + floats(0.0, 0.0, 0.25))
         + b"\x07",
     ),
-    (
-        m.Clock(7, 0.14, 0.02, "lockstep", 1.0),
-        b"\x95\x07" + floats(0.14, 0.02) + b"\xa8lockstep" + f(1.0),
+    (  # the epoch, over 2**32, as uint 64 (0xcf)
+        m.Clock(7, 0.14, 0.02, "lockstep", 1.0, 2**40),
+        b"\x96\x07"
+        + floats(0.14, 0.02)
+        + b"\xa8lockstep"
+        + f(1.0)
+        + b"\xcf"
+        + (2**40).to_bytes(8, "big"),
     ),
     # 300 as uint 16 (0xcd), 70000 as uint 32 (0xce)
     (m.ClockAck(3, 300, 70000, 5), b"\x94\x03\xcd\x01\x2c\xce\x00\x01\x11\x70\x05"),
@@ -140,4 +145,6 @@ def test_decode_reads_the_documented_bytes(msg, data):
 def test_fields_evolve_at_the_end():
     # an older writer's shorter array takes the defaults; a newer one's extra field is skipped
     assert T.CLOCK_ACK.decode(b"\x92\x03\x07") == m.ClockAck(3, 7)
+    old_clock = b"\x95\x07" + floats(0.14, 0.02) + b"\xa8lockstep" + f(1.0)  # before the epoch
+    assert T.CLOCK.decode(old_clock) == m.Clock(7, 0.14, 0.02, "lockstep", 1.0, 0)
     assert T.DEPTH.decode(b"\x93" + floats(1.0, 10.5) + b"\xa3new") == m.Depth(1.0, 10.5)

@@ -38,7 +38,7 @@ PROBE = """
 import json, signal, sys, threading
 import zenoh
 from protocol import topics as T
-from protocol.acoustic import decode
+from protocol.acoustic import FrameKeys
 from protocol.mission_key import default_key
 from protocol.transport.zenoh_config import make_config
 
@@ -46,6 +46,7 @@ stop = threading.Event()
 signal.signal(signal.SIGTERM, lambda *_: stop.set())
 session = zenoh.open(make_config(connect=[sys.argv[1]], mode="client"))
 truth, rx = {}, []
+keys = FrameKeys(default_key())  # its epoch from the sim's clock
 
 def on_truth(s):
     t = T.TRUTH.decode(s.payload.to_bytes())
@@ -54,9 +55,13 @@ def on_truth(s):
 def on_rx(s):
     r = T.ACOUSTIC_RX.decode(s.payload.to_bytes())
     if r.frame:  # in lockstep an empty frame marks each tick as delivered
-        rx.append((r.dst, decode(r.frame, default_key()).src))
+        rx.append((r.dst, keys.decode(r.frame, r.t).src))
+
+def on_clock(s):
+    keys.epoch = T.CLOCK.decode(s.payload.to_bytes()).epoch
 
 subs = [session.declare_subscriber(T.TRUTH.wildcard(), on_truth),
+        session.declare_subscriber(T.CLOCK.key(), on_clock),
         session.declare_subscriber(T.ACOUSTIC_RX.wildcard(), on_rx)]
 print("ready", [str(z) for z in session.info.routers_zid()], flush=True)
 stop.wait()
