@@ -26,11 +26,16 @@ with the counts of CAN and modem frames it has sent.
 The ``stall`` failsafe is judged by a watchdog thread outside the loop it watches (as
 ArduPilot's scheduler watchdog): when the loop has taken no tick for
 ``failsafe.stall_timeout_s`` wall seconds it trips the rule, and while it stays tripped it
-sends the ESCs disabled set-points itself, since the loop is blocked; its STATUSTEXT goes
-out with the others once the loop runs again, and the rule clears then. Wall time,
-because agent time stops when the loop stops. The loop and the watchdog share the CAN bus
-(``_can_lock``: a round of set-points, its rolling counter, the CAN log) and the failsafe
-table and its counts (``_fs_lock``); texts go through a deque.
+sends the ESCs disabled set-points itself, since the loop is blocked; the rule clears
+once the loop runs again. The watchdog also judges ``sim_lost``: no tick at all, fresh or
+repeated, for ``failsafe.sim_lost_timeout_s`` wall seconds (a sim that is gone). Its
+action ``surface`` (``--sim-loss``, the default) ends the agent, whose world is gone;
+``hold`` waits for the ticks to come back. Wall time, because agent time stops with the
+loop and with the ticks. The watchdog sends the STATUSTEXTs of the rules it judges
+itself, since the loop that would send them is not running. The loop and the watchdog
+share the CAN bus (``_can_lock``: a round of set-points, its rolling counter, the CAN
+log), the failsafe table and its counts (``_fs_lock``) and the MAVLink link (its own
+lock); texts go through a deque.
 """
 
 from __future__ import annotations
@@ -127,7 +132,7 @@ class Agent:
                 modem=cfg.modem,
             ),
         )
-        self.failsafes = Failsafes.standard(cfg.gcs_loss_action, cfg.failsafe)
+        self.failsafes = Failsafes.standard(cfg.gcs_loss_action, cfg.failsafe, cfg.sim_loss_action)
         self.clock = TickClock()
         self.fast_task = Task("fast", 50.0, 0.005, self._fast)
         self.scheduler = Scheduler(
@@ -180,6 +185,8 @@ class Agent:
         # loop stuck inside a tick is a stall, not a sim that is slow to send the next one
         # (a loaded machine starved a sim for 2 s, and every agent stopped its jets)
         self._loop_wall: float | None = None
+        self._tick_wall: float | None = None  # wall time of the last tick taken, or None
+        self.sim_gone = False  # ended by sim_lost with its action SURFACE
         self._stop = threading.Event()
         self._watchdog = threading.Thread(target=self._watch, name="stall-watchdog", daemon=True)
 
@@ -189,7 +196,7 @@ class Agent:
         self._watchdog.start()
         started = False
         try:
-            while not stop.is_set():
+            while not stop.is_set() and not self.sim_gone:
                 try:
                     arrived, tick = self.mesh.ticks.get(timeout=0.1)
                 except queue.Empty:  # no tick yet: look at ``stop`` again
@@ -199,7 +206,7 @@ class Agent:
                 except ClockError:  # not the sim's: it neither runs the loop nor shows it live
                     self.mesh.rejected[T.CLOCK.name] += 1
                     continue
-                self._loop_wall = time.monotonic()
+                self._loop_wall = self._tick_wall = time.monotonic()
                 if not fresh:
                     if self.clock.lockstep and tick.tick == self.clock.tick:
                         self.mesh.ack(self.clock.tick, self.can.sent)  # a repeat: re-ack
@@ -447,10 +454,12 @@ class Agent:
             },
         )
 
-    def _judge(self, t: float, last_ok: dict[str, float | None]) -> None:
-        """Feed rules (from either thread); count, report and log what changed."""
+    def _judge(self, t: float, last_ok: dict[str, float | None]) -> bool:
+        """Feed rules (from either thread); count, report and log what changed; True if
+        anything did."""
         with self._fs_lock:
-            for name, change in self.failsafes.update(t, last_ok):
+            changes = self.failsafes.update(t, last_ok)
+            for name, change in changes:
                 tripped = change == "tripped"
                 counts = self.tripped if tripped else self.cleared
                 setattr(counts, name, getattr(counts, name) + 1)
@@ -459,14 +468,22 @@ class Agent:
                 log.warning(
                     "robot %d failsafe %s %s at t=%.2f", self.id, name, change, self.clock.t
                 )
+        return bool(changes)
 
     def _watch(self) -> None:
-        """The stall rule, judged on the wall clock from outside the loop it watches."""
+        """The stall and sim_lost rules, judged on the wall clock from outside the loop."""
+        rules = self.failsafes.rules
         while not self._stop.wait(WATCHDOG_PERIOD_S):
-            self._judge(time.monotonic(), {"stall": self._loop_wall})
-            if self.failsafes.rules["stall"].tripped:
+            if self._judge(time.monotonic(), {"stall": self._loop_wall,
+                                              "sim_lost": self._tick_wall}):  # fmt: skip
+                self._send_texts()  # the loop that sends them is not running
+            if rules["stall"].tripped:
                 self.stall_watchdog += 1  # the loop is blocked: nobody else tells the ESCs
                 self._disable_thrusters()
+            if rules["sim_lost"].tripped and rules["sim_lost"].action is Action.SURFACE:
+                log.error("robot %d: no tick from the sim for %g s: stopping", self.id,
+                          rules["sim_lost"].timeout_s)  # fmt: skip
+                self.sim_gone = True
 
     def _disable_thrusters(self) -> None:
         cmd = allocate(
@@ -507,13 +524,15 @@ class Agent:
         mav.local_position(t, self.ekf.position, self.ekf.velocity)
 
     def _telemetry(self, t: float) -> None:
-        mav = self.mav
+        self._send_texts()
+        if self.mav is not None:
+            self.mav.poll(self._on_command)
+
+    def _send_texts(self) -> None:
         while self._texts:  # drained without a link too: nobody else would
             text = self._texts.popleft()
-            if mav is not None:
-                mav.text(text)
-        if mav is not None:
-            mav.poll(self._on_command)
+            if self.mav is not None:
+                self.mav.text(text)
 
     def _locked_count(self) -> int:
         return sum(1 for i in self.brain.targets.values() if i.flag is TargetFlag.SEARCHED)

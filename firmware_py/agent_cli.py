@@ -17,6 +17,8 @@ from protocol.scenario import load_scenario
 from protocol.shutdown import stop_on_signals
 from protocol.transport import zenoh_config
 
+SIM_GONE_EXIT = 3  # the sim's ticks stopped and --sim-loss surface ended the agent
+
 
 def _point(text: str) -> tuple[float, float, float]:
     try:
@@ -51,13 +53,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
     a("--goto", type=_point, metavar="X,Y,Z", help="bring-up: hold this goal, no search")
     a("--gcs-loss", choices=["hold", "surface"], default="hold",
       help="what the ground-station-loss failsafe does")  # fmt: skip
+    a("--sim-loss", choices=["hold", "surface"], default="surface",
+      help="when the sim's ticks stop: surface ends the agent (exit 3), hold waits")  # fmt: skip
     a("--can-log", type=Path, metavar="FILE",
       help="record its CAN frames; python-can format by suffix (.log .asc .blf)")  # fmt: skip
     zenoh_config.add_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the agent until SIGINT or SIGTERM."""
+    """Run the agent until SIGINT or SIGTERM (exit 0), or until the sim is gone (exit 3)."""
     sc = load_scenario(args.scenario)
     try:
         sc.robot(args.id)
@@ -96,9 +100,16 @@ def run(args: argparse.Namespace) -> int:
             opened.callback(can_log.stop)
         bus = open_bus(args.id, session=session)
         opened.callback(bus.shutdown)
-        action = Action.HOLD if args.gcs_loss == "hold" else Action.SURFACE
+        actions = {"hold": Action.HOLD, "surface": Action.SURFACE}
         agent = Agent(
-            from_scenario(sc, args.id, key, method=args.method, gcs_loss_action=action),
+            from_scenario(
+                sc,
+                args.id,
+                key,
+                method=args.method,
+                gcs_loss_action=actions[args.gcs_loss],
+                sim_loss_action=actions[args.sim_loss],
+            ),
             session,
             bus,
             mav,
@@ -110,4 +121,4 @@ def run(args: argparse.Namespace) -> int:
         log.info("robot %d up; CAN %s; MAVLink %s", args.id, describe(bus), args.gcs)
         agent.run(stop)
     log.info("robot %d stopped", args.id)
-    return 0
+    return SIM_GONE_EXIT if agent.sim_gone else 0

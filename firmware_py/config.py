@@ -36,6 +36,8 @@ class AgentConfig:
     control: ControlGains = field(default_factory=ControlGains)
     failsafe: FailsafeTimeouts = field(default_factory=FailsafeTimeouts)
     gcs_loss_action: Action = Action.HOLD
+    # the sim gone: SURFACE ends the agent (its world is gone), HOLD waits for the ticks
+    sim_loss_action: Action = Action.SURFACE
     launch_positions_m: tuple[tuple[float, float, float], ...] = ()  # in roster order
     modem: ModemPlan | None = None  # None: the ideal modem
 

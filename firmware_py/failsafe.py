@@ -6,11 +6,11 @@ when the condition is good again. The agent acts on the most severe tripped acti
 reports every trip and clear (STATUSTEXT) and counts them. Pure logic.
 
 Each rule is judged on the clock its ``t`` and its feed come on. The agent's loop feeds
-every rule but ``stall`` on agent time (``gcs_lost``'s feed is the ground station's
-wall-clock silence put into agent time: the station lives in real time). Its watchdog
-thread feeds ``stall`` on the wall clock: agent time stops when the loop stops, so on it
-a stall would never last. ``update`` judges only the rules it is fed, so the two callers
-share one table.
+every rule but ``stall`` and ``sim_lost`` on agent time (``gcs_lost``'s feed is the ground
+station's wall-clock silence put into agent time: the station lives in real time). Its
+watchdog thread feeds those two on the wall clock: agent time stops when the loop stops,
+or when the sim's ticks do, so on it neither would ever last. ``update`` judges only the
+rules it is fed, so the two callers share one table.
 """
 
 from __future__ import annotations
@@ -59,6 +59,7 @@ class Failsafes:
         cls,
         gcs_loss_action: Action = Action.HOLD,
         timeouts: FailsafeTimeouts | None = None,
+        sim_loss_action: Action = Action.SURFACE,
     ) -> Failsafes:
         """The agent's rules (the names are the STATUSTEXT names), timed by the scenario's
         ``[failsafe]`` table."""
@@ -69,6 +70,7 @@ class Failsafes:
             Rule("esc", to.esc_timeout_s, Action.SURFACE),  # an ESC fault bit, or no heartbeat
             Rule("sensor", to.sensor_timeout_s, Action.STOP),  # the IMU silent: no prediction
             Rule("stall", to.stall_timeout_s, Action.STOP),  # the loop stopped (wall seconds)
+            Rule("sim_lost", to.sim_lost_timeout_s, sim_loss_action),  # no tick (wall seconds)
         ]
         return cls({r.name: r for r in rules})
 

@@ -192,6 +192,7 @@ class FailsafeCounts(_Counts):
     esc: int = 0
     sensor: int = 0
     stall: int = 0
+    sim_lost: int = 0
 
 
 class AgentCounters(_Counts):

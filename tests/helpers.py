@@ -95,3 +95,29 @@ def truth_listener(endpoint: str) -> tuple[object, object, list]:
         T.TRUTH.key(1), lambda s: seen.append(T.TRUTH.decode(s.payload.to_bytes()))
     )
     return session, sub, seen
+
+
+class Processes:
+    """``asr-swarm`` processes a test started (stderr piped); ``stop`` ends the ones still
+    running and returns every one's stderr."""
+
+    def __init__(self) -> None:
+        self.procs: list[subprocess.Popen] = []
+
+    def start(self, *args: str, stdout: int = subprocess.DEVNULL) -> subprocess.Popen:
+        p = subprocess.Popen([sys.executable, "-m", "asr_swarm", *args], stdout=stdout,
+                             stderr=subprocess.PIPE, text=True)  # fmt: skip
+        self.procs.append(p)
+        return p
+
+    def stop(self) -> list[str]:
+        errs = []
+        for p in self.procs:
+            if p.poll() is None:
+                p.terminate()
+            try:
+                errs.append(p.communicate(timeout=10)[1])
+            except subprocess.TimeoutExpired:
+                p.kill()
+                errs.append(p.communicate()[1])
+        return errs

@@ -1,12 +1,15 @@
 """The agent's MAVLink link to the ground station (DESIGN.md §5, protocol/mavlink.py).
 
 Telemetry goes out signed as this robot (sysid = robot id, MAV_TYPE_SUBMARINE). Incoming
-COMMAND_LONGs are checked (signature, command set) and every one is answered with
-COMMAND_ACK: a refused one with its refusal result and a STATUSTEXT saying why.
+COMMAND_LONGs are checked (signature, sender, command set) and every one is answered with
+COMMAND_ACK: a refused one with its refusal result and a STATUSTEXT saying why. The loop
+and the agent's watchdog both send, so every send holds the link's lock: pymavlink's
+sequence number and signing timestamp are not safe from two threads.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -30,41 +33,40 @@ class MavlinkIO:
         self.last_gcs_heartbeat: float | None = None
         self.sent: Counter[str] = Counter()
         self.commands: Counter[str] = Counter()  # accepted / refused: <reason>
+        self._lock = threading.RLock()
 
     def close(self) -> None:
         self.link.close()
 
     # ---------------------------------------------------------------- telemetry out
+    def _send(self, kind: str, *fields: object, **named: object) -> None:
+        """Send message ``kind`` (its name in the dialect) with these fields, and count it."""
+        with self._lock:
+            getattr(self.link.mav, kind.lower() + "_send")(*fields, **named)
+            self.sent[kind] += 1
+
     def heartbeat(self, stage: Stage, armed: bool) -> None:
-        self.link.mav.heartbeat_send(**mp.heartbeat_fields(stage, armed))
-        self.sent["HEARTBEAT"] += 1
+        self._send("HEARTBEAT", **mp.heartbeat_fields(stage, armed))
 
     def sys_status(self, present: int, healthy: int, load_permille: int) -> None:
-        self.link.mav.sys_status_send(
-            present, present, healthy, load_permille, 0, -1, -1, 0, 0, 0, 0, 0, 0
-        )
-        self.sent["SYS_STATUS"] += 1
+        self._send("SYS_STATUS", present, present, healthy, load_permille, 0, -1, -1, 0, 0, 0,
+                   0, 0, 0)  # fmt: skip
 
     def attitude(self, t: float, rpy: Sequence[float], rates: Sequence[float]) -> None:
-        self.link.mav.attitude_send(_ms(t), *map(float, rpy), *map(float, rates))
-        self.sent["ATTITUDE"] += 1
+        self._send("ATTITUDE", _ms(t), *map(float, rpy), *map(float, rates))
 
     def local_position(self, t: float, pos: Sequence[float], vel: Sequence[float]) -> None:
         # the scenario frame is NED already (protocol/vehicle.py)
-        self.link.mav.local_position_ned_send(_ms(t), *map(float, pos), *map(float, vel))
-        self.sent["LOCAL_POSITION_NED"] += 1
+        self._send("LOCAL_POSITION_NED", _ms(t), *map(float, pos), *map(float, vel))
 
     def named_float(self, t: float, name: mp.NamedFloat, value: float) -> None:
-        self.link.mav.named_value_float_send(_ms(t), name.value.encode(), float(value))
-        self.sent["NAMED_VALUE_FLOAT"] += 1
+        self._send("NAMED_VALUE_FLOAT", _ms(t), name.value.encode(), float(value))
 
     def named_int(self, t: float, name: mp.NamedInt, value: int) -> None:
-        self.link.mav.named_value_int_send(_ms(t), name.value.encode(), int(value))
-        self.sent["NAMED_VALUE_INT"] += 1
+        self._send("NAMED_VALUE_INT", _ms(t), name.value.encode(), int(value))
 
     def text(self, st: mp.StatusText) -> None:
-        self.link.mav.statustext_send(st.severity, st.text.encode())
-        self.sent["STATUSTEXT"] += 1
+        self._send("STATUSTEXT", st.severity, st.text.encode())
 
     def received(self) -> Counter[str]:
         """Frames received from every system, by signature (signed, unsigned, bad, ...)."""
@@ -98,10 +100,12 @@ class MavlinkIO:
         refusal = check_command(frame) or handle(msg)
         if refusal is None:
             self.commands["accepted"] += 1
-            send_ack(self.link, msg, mp.RESULT_ACCEPTED)
+            with self._lock:
+                send_ack(self.link, msg, mp.RESULT_ACCEPTED)
             return
         self.commands[f"refused: {refusal.value}"] += 1
-        send_ack(self.link, msg, mp.REFUSAL_RESULT[refusal])
+        with self._lock:
+            send_ack(self.link, msg, mp.REFUSAL_RESULT[refusal])
         self.text(mp.refused_text(int(getattr(msg, "command", 0)), refusal))
 
 

@@ -56,8 +56,10 @@ POS, VEL, YAW, ACC_BIAS, GYRO_BIAS = slice(0, 3), slice(3, 6), 6, slice(7, 10), 
 SENSORS = ("yaw", "depth", "fix")
 # After this many rejections in a row the filter, not the sensor, is presumed wrong (a
 # knock or a long outage walked it off): its covariance on the measured states is widened
-# to the innovation and the measurement taken, as PX4's EKF resets to a measurement.
-RESET_AFTER = {"depth": 20, "fix": 3}
+# to the innovation and the measurement taken, as PX4's EKF resets to a measurement. The
+# compass too: a robot that turned while its IMU was silent had it refused for ever, and
+# the EKF failsafe never cleared after a 3 s IMU dropout.
+RESET_AFTER = {"depth": 20, "fix": 3, "yaw": 20}
 _EYE = np.eye(N_STATE)
 # where the IMU noise enters Q: p-p, v-v, p-v, v-p (per axis), yaw-yaw
 _Q_ROWS = np.array([0, 1, 2, 3, 4, 5, 0, 1, 2, 3, 4, 5, YAW])
@@ -333,7 +335,8 @@ class NavEkf:
         self._tilt = np.zeros((3, 3))
 
     def _restart(self, t: float, gap: float) -> None:
-        """IMU silent or its clock jumped: start again from here, no longer sure where."""
+        """IMU silent or its clock jumped: start again from here, no longer sure where. If it
+        turned meanwhile, the compass resets the yaw (RESET_AFTER)."""
         self.restarts += 1
         P = self._kf.P.copy()
         P[POS, POS] += np.eye(3) * (self._max_speed * gap) ** 2
@@ -402,14 +405,18 @@ class NavEkf:
         return True
 
     def _reset_to(self, upd: _Update) -> None:
-        """Widen the position and velocity covariance on the measured axes to the
-        innovation, then take the measurement (it now passes, being expected)."""
+        """Widen the covariance of the measured states (position and velocity on the
+        measured axes, or the yaw) to the innovation, then take the measurement (it now
+        passes, being expected)."""
         H = _H[upd.sensor]
-        axes = np.flatnonzero(H[:, POS].any(axis=0))
-        innovation = upd.z - H @ self._kf.x
+        residual = _yaw_residual if upd.sensor == "yaw" else _residual
+        innovation = residual(upd.z, H @ self._kf.x)
+        widen = float(np.max(innovation**2)) + float(np.max(np.diag(upd.R)))
         P = self._kf.P.copy()
-        for a in axes:
-            P[a, a] += float(np.max(innovation**2)) + float(np.max(np.diag(upd.R)))
+        if upd.sensor == "yaw":
+            P[YAW, YAW] += widen
+        for a in np.flatnonzero(H[:, POS].any(axis=0)):
+            P[a, a] += widen
             P[3 + a, 3 + a] += self._sigma_v2
         self._kf.P = P
         self._apply(upd)

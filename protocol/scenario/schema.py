@@ -233,6 +233,9 @@ class FailsafeTimeouts(_Table):
     esc_heartbeat_timeout_s: float = 3.0  # the ESC heartbeat counts as gone after this
     sensor_timeout_s: float = 1.0  # the IMU silent
     stall_timeout_s: float = 2.0  # the loop took no tick (wall seconds)
+    # no tick at all (wall seconds): the sim repeats one every 0.2 s while it waits, so
+    # only a sim that is gone (or starved that long) is silent
+    sim_lost_timeout_s: float = 10.0
 
 
 class _Fault(_Table, tag_field="kind"):

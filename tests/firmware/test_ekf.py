@@ -262,7 +262,10 @@ def test_imu_outage_restarts_the_time_base(warm):
     rest = [m for m in warm[1] if not (isinstance(m, Imu) and 65.0 < m.t < 68.0)]
     rows = run(ekf, rest)
     assert ekf.restarts == 1 and ekf.invalid["imu"] == 0
-    assert np.all(rows[:, 1] < 2.5) and rms(rows, 75.0) < 1.0
+    # the robot turned 4.6 degrees unseen: the compass was refused to the end of the run
+    # (220 in a row) until it was reset to; the position pays 0.7 % of rms for that reset
+    assert ekf.rejected_in_a_row["yaw"] == 0 and yaw_error(ekf) < math.radians(0.5)
+    assert np.all(rows[:, 1] < 2.5) and rms(rows, 75.0) < 1.05
     assert np.all(np.isfinite(ekf.covariance)) and np.all(ekf.position_sd < 2.0 * sd + 0.1)
 
 
@@ -305,3 +308,23 @@ def test_a_filter_walked_off_resets_to_the_fixes_instead_of_refusing_them_for_ev
     assert ekf.rejected["fix"] >= RESET_AFTER["fix"]
     assert ekf.resets["fix"] >= 1
     assert np.linalg.norm(ekf.position - (0.0, 0.0, 10.0)) < 1.5
+
+
+@pytest.mark.parametrize("outage_s", [0.0, 3.0])
+def test_a_compass_refused_in_a_row_is_reset_to_after_a_turn_the_filter_did_not_see(outage_s):
+    """Found by tests/system/test_failsafe_rules.py: a robot that turned while its IMU was
+    silent had its compass refused for ever, and the EKF failsafe never cleared."""
+    from firmware_py.estimation.ekf import RESET_AFTER
+
+    ekf = NavEkf((50.0, 50.0, 20.0), 0.0)
+    g = (0.0, 0.0, -9.80665)
+    t = 0.0
+    for k in range(2000):  # 20 s at rest, pointing at 0
+        t = k * 0.01
+        ekf.predict(Imu(t, g, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    t0 = t + outage_s
+    for k in range(1, 401):  # 4 s after it, pointing at 90 degrees, never seen turning
+        ekf.predict(Imu(t0 + k * 0.01, g, (0.0, 0.0, 0.0), (0.0, 0.0, math.pi / 2)))
+    assert ekf.resets["yaw"] == 1 and ekf.rejected["yaw"] == RESET_AFTER["yaw"]
+    assert ekf.rejected_in_a_row["yaw"] == 0  # taken since, as a normal reading
+    assert abs(ekf.yaw - math.pi / 2) < math.radians(2.0)

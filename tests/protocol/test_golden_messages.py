@@ -110,7 +110,7 @@ GOLDEN = [
         + b"\x97\x00\x00\x00\x00\x00\x00\x81\xa4auth\x02"  # modem: ..., rejects
         + b"\x80"  # mesh_rejected
         + b"\x92\x80\x00"  # ekf: rejected {}, late_dropped
-        + b"\x95\x00\x00\x00\x00\x00" * 2  # failsafe_tripped, failsafe_cleared
+        + b"\x96\x00\x00\x00\x00\x00\x00" * 2  # failsafe_tripped, failsafe_cleared
         + b"\x00\x00"  # control_invalid, stall_watchdog
         + (b"\x93" + floats(1.0, 2.0, 3.0))
         + f(0.5)

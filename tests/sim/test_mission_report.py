@@ -54,7 +54,8 @@ def test_the_typed_status_lands_under_the_report_keys():
     assert r["mavlink"]["agent_received"] == {"signed": 5, "unsigned": 1}
     assert r["mavlink"]["commands"] == {"accepted": 1}
     assert r["mesh"] == {"rejected": {"imu": 4}, "modem_rejected": {"auth": 3}}
-    assert r["failsafes"] == {"gcs_lost": 1, "ekf": 0, "esc": 2, "sensor": 0, "stall": 0}
+    assert r["failsafes"] == {"gcs_lost": 1, "ekf": 0, "esc": 2, "sensor": 0, "stall": 0,
+                              "sim_lost": 0}  # fmt: skip
     c = r["counters"]
     assert list(c) == sorted(c)
     expected = {

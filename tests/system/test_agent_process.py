@@ -3,50 +3,29 @@ MAVLink commands, signing and the ground-station-loss failsafe."""
 
 from __future__ import annotations
 
+import signal
 import socket
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
-from helpers import ONE_ROBOT, free_port, truth_listener
+from helpers import (
+    ONE_ROBOT,
+    Processes,
+    free_port,
+    robots_toml,
+    small_scenario,
+    truth_listener,
+)
 
 from protocol import mavlink as mp
 from protocol.mission_key import write_key
 from protocol.transport.mavlink_link import open_link, send_command
 
 
-class Procs:
-    def __init__(self):
-        self.procs: list[subprocess.Popen] = []
-
-    def start(self, *args: str) -> subprocess.Popen:
-        p = subprocess.Popen(
-            [sys.executable, "-m", "asr_swarm", *args],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        self.procs.append(p)
-        return p
-
-    def stop(self) -> list[str]:
-        errs = []
-        for p in self.procs:
-            if p.poll() is None:
-                p.terminate()
-            try:
-                errs.append(p.communicate(timeout=10)[1])
-            except subprocess.TimeoutExpired:
-                p.kill()
-                errs.append(p.communicate()[1])
-        return errs
-
-
 @pytest.fixture
 def procs():
-    ps = Procs()
+    ps = Processes()
     yield ps
     ps.stop()
 
@@ -184,3 +163,56 @@ def test_ground_station_loss_failsafe_fires_at_five_seconds(robot_and_gcs):
     # send the text, a 5 Hz one between position reports, and the loops' lateness
     assert before is not None and at is not None
     assert at - before <= 6.0, (before, at)
+
+
+def test_sim_lost_trips_when_the_sim_freezes_and_clears_or_ends_the_agent(tmp_path, procs):
+    """Issue 16: when the sim died no rule tripped and the agents neither ended nor
+    surfaced. Robot 1 holds (waits for the ticks), robot 2 surfaces (ends, exit 3)."""
+    sc = tmp_path / "two.toml"
+    sc.write_text(small_scenario(robots_toml((50.0, 50.0, 20.0), (40.0, 60.0, 20.0)),
+                                 extra="\n[failsafe]\nsim_lost_timeout_s = 1.0\n"))  # fmt: skip
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    port = free_port(socket.SOCK_DGRAM)
+    keyfile = tmp_path / "mission.key"
+    key = write_key(keyfile)
+    gcs = gcs_link(port, key)
+    try:
+        sim = procs.start("sim", "--scenario", str(sc), "--listen", ep, "--duration", "300")
+        agents = {
+            i: procs.start(
+                "agent",
+                "--scenario",
+                str(sc),
+                "--id",
+                str(i),
+                "--connect",
+                ep,
+                "--key",
+                str(keyfile),
+                "--gcs",
+                f"udpout:127.0.0.1:{port}",
+                "--sim-loss",
+                loss,
+            )
+            for i, loss in ((1, "hold"), (2, "surface"))
+        }
+        for i in agents:
+            assert wait_for(gcs, "HEARTBEAT", 60, lambda m, i=i: m.get_srcSystem() == i), i
+
+        def text(i: int, says: str, timeout: float):
+            return wait_for(gcs, "STATUSTEXT", timeout,
+                            lambda m: m.get_srcSystem() == i and m.text == says)  # fmt: skip
+
+        sim.send_signal(signal.SIGSTOP)  # the sim frozen: no tick, not even a repeat
+        try:
+            # sent by the watchdog itself: the loop that sends texts waits for ticks
+            assert text(1, "failsafe sim_lost", 10.0) is not None
+            assert agents[2].wait(timeout=15) == 3
+            assert "no tick from the sim" in agents[2].stderr.read()
+            assert agents[1].poll() is None  # it holds
+        finally:
+            sim.send_signal(signal.SIGCONT)
+        assert text(1, "failsafe sim_lost cleared", 10.0) is not None
+        assert wait_for(gcs, "HEARTBEAT", 5, lambda m: m.get_srcSystem() == 1) is not None
+    finally:
+        gcs.close()

@@ -7,12 +7,11 @@ from __future__ import annotations
 import math
 import queue
 import subprocess
-import sys
 import time
 
 import pytest
 import zenoh
-from helpers import ONE_ROBOT, free_port, small_scenario
+from helpers import ONE_ROBOT, Processes, free_port, small_scenario
 
 from protocol import messages as m
 from protocol import topics as T
@@ -22,7 +21,6 @@ from protocol.scenario import AcousticDelay, CanLoss, SensorDropout
 from protocol.transport.zenoh_config import make_config
 
 pytestmark = pytest.mark.security
-RUN = [sys.executable, "-m", "asr_swarm"]
 TWO = small_scenario(
     "[[robots]]\nid = 1\nposition_m = [10.0, 50.0, 20.0]\n\n"
     "[[robots]]\nid = 2\nposition_m = [90.0, 50.0, 20.0]\n",
@@ -30,30 +28,9 @@ TWO = small_scenario(
 )
 
 
-class Procs:
-    def __init__(self) -> None:
-        self.procs: list[subprocess.Popen] = []
-
-    def start(self, *args: str) -> subprocess.Popen:
-        p = subprocess.Popen([*RUN, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True)  # fmt: skip
-        self.procs.append(p)
-        return p
-
-    def stop(self) -> None:
-        for p in self.procs:
-            if p.poll() is None:
-                p.terminate()
-            try:
-                p.communicate(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.communicate()
-
-
 @pytest.fixture
 def procs():
-    ps = Procs()
+    ps = Processes()
     yield ps
     ps.stop()
 
@@ -107,7 +84,7 @@ def test_runtime_faults_the_scenario_would_refuse_are_refused_and_counted(
     sc.write_text(TWO)
     ep = f"tcp/127.0.0.1:{free_port()}"
     sim = procs.start("sim", "--scenario", str(sc), "--listen", ep, "--duration", "120")
-    emu = procs.start("acoustic", "--scenario", str(sc), "--connect", ep)
+    emu = procs.start("acoustic", "--scenario", str(sc), "--connect", ep, stdout=subprocess.PIPE)
     s = attacker(ep)
     ticks = collect(s, T.CLOCK, T.CLOCK.key())
     rx = collect(s, T.ACOUSTIC_RX, T.ACOUSTIC_RX.key(2))
