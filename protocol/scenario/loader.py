@@ -45,6 +45,8 @@ def parse_scenario(text: str, source: str = "") -> Scenario:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError("", f"TOML syntax error: {exc}", source) from None
+    except RecursionError:  # tomllib recurses per nesting level: 5000 levels crashed it
+        raise ScenarioError("", "TOML nested too deeply to read", source) from None
     try:
         sc = msgspec.convert(raw, Scenario, strict=True)
         check(sc)

@@ -411,6 +411,17 @@ def test_toml_syntax_error_reports_its_line():
     assert "TOML syntax error" in str(info.value)
 
 
+@pytest.mark.security
+def test_toml_nested_5000_deep_is_one_line_not_a_traceback(tmp_path):
+    """Issue 16: tomllib recurses per level, and the loader let its RecursionError out."""
+    deep = tmp_path / "deep.toml"
+    deep.write_text("a = " + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(ScenarioError, match="nested too deeply"):
+        parse_scenario(deep.read_text(), "deep.toml")
+    r = _cli("validate", str(deep))
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr
+
+
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "asr_swarm", *args], capture_output=True, text=True, timeout=60
