@@ -157,7 +157,8 @@ class Agent:
         self.hold_at: np.ndarray | None = None
         self.last = Health()
         self.imu: m.Imu | None = None
-        self.intensity: float | None = None
+        self.intensity: float | None = None  # the reading the brain has not used yet
+        self.last_intensity: float | None = None  # the last reading: for telemetry
         self.sonar: m.Sonar | None = None
         self.jets: JetCommand | None = None
         self.counter = 0  # the set-points' rolling counter
@@ -174,6 +175,8 @@ class Agent:
         self.inbox: list[bytes] = []  # what modem_rx took, for this tick's stage run
         self.outbox: list[bytes] = []  # the brain's frames, for this tick's modem_tx
         self.jet_faults = [EscFault(0)] * thrusters.NUM_THRUSTERS
+        self.jet_current_a = [0.0] * thrusters.NUM_THRUSTERS  # the ESCs' last reports
+        self.bus_voltage_v: float | None = None  # from the ESC heartbeat: SYS_STATUS's battery
         self._texts: deque[mp.StatusText] = deque()  # both threads append, telemetry sends
         self._n_events = 0
         self._can_lock = threading.Lock()
@@ -261,7 +264,7 @@ class Agent:
             elif isinstance(msg, m.Fix):
                 self.ekf.update_fix(msg)
             elif isinstance(msg, m.Intensity):
-                self.intensity = msg.value
+                self.intensity = self.last_intensity = msg.value
             elif isinstance(msg, m.Sonar):
                 self.sonar = msg
 
@@ -282,7 +285,9 @@ class Agent:
                 if rec.fault:
                     self.can.esc_fault_reports += 1
                 self.jet_faults[rec.thruster] = rec.fault
+                self.jet_current_a[rec.thruster] = rec.current_a
             elif isinstance(rec, EscHeartbeat):
+                self.bus_voltage_v = rec.bus_voltage_v
                 self.can.esc_heartbeat += 1
                 self.last.esc_heartbeat = t
         heartbeat_ok = (
@@ -508,10 +513,19 @@ class Agent:
         if self.esc_faults:
             healthy &= ~mp.SENSOR_THRUSTERS
         fast = self.fast_task
-        mav.sys_status(present, healthy, min(1000, int(1000 * fast.worst_run / fast.period)))
+        mav.sys_status(present, healthy, min(1000, int(1000 * fast.worst_run / fast.period)),
+                       self.bus_voltage_v,
+                       sum(self.jet_current_a) if self.can.esc_status else None)  # fmt: skip
         mav.named_float(t, mp.NamedFloat.EKF_PSTD, self._position_sd())
         mav.named_float(t, mp.NamedFloat.SPEED_SP, self.speed)
+        if self.last_intensity is not None:
+            mav.named_float(t, mp.NamedFloat.INTENSITY, self.last_intensity)
+        if (fit := self.brain.fitness_here()) is not None:
+            mav.named_float(t, mp.NamedFloat.FITNESS, fit)
         mav.named_int(t, mp.NamedInt.TARGET_N, self._locked_count())
+        alliance, capture = self.brain.alliance, self.brain.capture
+        mav.named_int(t, mp.NamedInt.ALLIANCE, alliance.leader if alliance else 0)
+        mav.named_int(t, mp.NamedInt.ITER, capture.iteration if capture else 0)
 
     def _telemetry_pose(self, t: float) -> None:
         mav = self.mav

@@ -48,8 +48,19 @@ class MavlinkIO:
     def heartbeat(self, stage: Stage, armed: bool) -> None:
         self._send("HEARTBEAT", **mp.heartbeat_fields(stage, armed))
 
-    def sys_status(self, present: int, healthy: int, load_permille: int) -> None:
-        self._send("SYS_STATUS", present, present, healthy, load_permille, 0, -1, -1, 0, 0, 0,
+    def sys_status(
+        self,
+        present: int,
+        healthy: int,
+        load_permille: int,
+        voltage_v: float | None = None,
+        current_a: float | None = None,
+    ) -> None:
+        """SYS_STATUS; the battery is the thruster bus: its voltage (the ESC heartbeat's)
+        and the jets' current, each unknown (UINT16_MAX, -1) until the ESCs report it."""
+        mv = 0xFFFF if voltage_v is None else min(round(voltage_v * 1000), 0xFFFE)
+        ca = -1 if current_a is None else min(round(current_a * 100), 0x7FFF)
+        self._send("SYS_STATUS", present, present, healthy, load_permille, mv, ca, -1, 0, 0, 0,
                    0, 0, 0)  # fmt: skip
 
     def attitude(self, t: float, rpy: Sequence[float], rates: Sequence[float]) -> None:

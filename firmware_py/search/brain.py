@@ -178,6 +178,13 @@ class Brain:
     def alliance(self) -> Alliance | None:
         return self.alliances.alliance
 
+    def fitness_here(self) -> float | None:
+        """Eq. 8 where the robot last was, from its last reading; None before one (the
+        NAMED_VALUE ``fitness``)."""
+        if self._latest is None:
+            return None
+        return fitness(self._position, self._now, self._latest, self.knowledge, self.prm)
+
     # ------------------------------------------------------------------ sensing
     def _residual(self, p: Vec, s: float) -> float:
         """The part of S that the locked targets do not explain (their share overstated)."""

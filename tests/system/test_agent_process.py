@@ -216,3 +216,25 @@ def test_sim_lost_trips_when_the_sim_freezes_and_clears_or_ends_the_agent(tmp_pa
         assert wait_for(gcs, "HEARTBEAT", 5, lambda m: m.get_srcSystem() == 1) is not None
     finally:
         gcs.close()
+
+
+def test_sys_status_carries_the_thruster_bus_and_every_named_value_is_sent(robot_and_gcs):
+    """Issue 17: SYS_STATUS said 0 V while the ESCs reported about 12.4 V on the bus, and
+    four documented NAMED_VALUE names (fitness, intensity, alliance, iter) were never sent."""
+    from sim_bridge.world.esc import BATTERY_RESISTANCE_OHM, BATTERY_V
+
+    gcs = robot_and_gcs("--autostart")
+    ok = wait_for(gcs, "SYS_STATUS", 60, lambda m: m.get_srcSystem() == 1 and m.voltage_battery
+                  != 0xFFFF)  # fmt: skip
+    assert ok is not None, "no SYS_STATUS with the bus voltage"
+    volts, amps = ok.msg.voltage_battery / 1000, ok.msg.current_battery / 100
+    assert 0.0 <= amps < 50.0
+    # the ESC's model: the battery less its resistance times the jets' current
+    assert BATTERY_V - BATTERY_RESISTANCE_OHM * 200.0 < volts <= BATTERY_V
+    names: set[str] = set()
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and len(names) < len(mp.NAMED_VALUES):
+        f = gcs.recv(0.1)
+        if f is not None and f.msg.get_type() in ("NAMED_VALUE_FLOAT", "NAMED_VALUE_INT"):
+            names.add(f.msg.name)
+    assert names == {n.value for n in mp.NAMED_VALUES}
