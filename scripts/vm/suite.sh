@@ -29,14 +29,12 @@ PY
 [ "$what" = all ] || exit 0
 
 scripts/vcan.sh up "$robots"
-# its progress line redrawn thousands of times is no use in a console log: the end is
+# into a file, not the VM's console (a terminal): plain progress lines, shown after
+status=0
 CAN_INTERFACE=socketcan .venv/bin/asr-swarm mission --scenario scenarios/paper-short.toml \
-    --out "$out/mission" >"$out/mission.out" 2>&1 || {
-    rc=$?
-    tail -c 3000 "$out/mission.out"
-    exit $rc
-}
-tail -n 2 "$out/mission.out"
+    --out "$out/mission" >"$out/mission.out" 2>&1 || status=$?
+cat "$out/mission.out"
+[ "$status" -eq 0 ] || exit "$status"
 # the mission locked (exit 0); each robot's agent and the sim said which bus they opened
 for k in $(seq 1 "$robots"); do
     grep -q "SocketcanBus: socketcan channel 'vcan$k'" "$out/mission/logs/agent$k.log" || {

@@ -1,10 +1,17 @@
-"""``asr-swarm mission``: every process of one scenario's mission, and its report."""
+"""``asr-swarm mission``: every process of one scenario's mission, and its report.
+
+Exit status: 0 every target locked; 1 not (the time limit, or the sim ended), or the
+mission could not start; 2 bad input; 130 interrupted (SIGINT or SIGTERM), with the
+report of what ran. Progress goes to stderr: one line redrawn on a terminal, else a line
+every ``LINE_EVERY_S`` wall seconds (a log, a CI job, a VM's console).
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 import threading
+import time
 from collections import Counter
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -32,12 +39,39 @@ def configure(parser: argparse.ArgumentParser) -> None:
       help="every agent's search method (default iabc; solo: the modem off)")  # fmt: skip
 
 
-def _progress(w: Watch) -> None:
+INTERRUPTED = 130  # the shell's 128 + SIGINT
+LINE_EVERY_S = 10.0
+
+
+def _status_line(w: Watch) -> str:
+    if not w.clock_heard:
+        return "starting the sim, the emulator and the agents"
     stages = Counter(Stage(s.stage).name.lower() for s in w.status.values())
     text = " ".join(f"{n} {k}" for n, k in sorted(stages.items()))
     rtf = f"  rtf {w.sim.real_time_factor:4.1f}" if w.sim else ""
     locked = f"locked {len(w.locked_at)}/{len(w.sc.targets)}"
-    print(f"\rt={w.t:7.1f} s{rtf}  {locked}  robots: {text:<48}", end="", file=sys.stderr)
+    return f"t={w.t:7.1f} s{rtf}  {locked}  robots: {text}"
+
+
+class Progress:
+    """The status line: redrawn in place on a terminal, else a plain line now and then."""
+
+    def __init__(self, tty: bool) -> None:
+        self.tty = tty
+        self._next = 0.0
+
+    def __call__(self, w: Watch) -> None:
+        if self.tty:
+            print(f"\r{_status_line(w):<80}", end="", file=sys.stderr, flush=True)
+        elif (now := time.monotonic()) >= self._next:
+            self._next = now + LINE_EVERY_S
+            print(_status_line(w), file=sys.stderr, flush=True)
+
+
+def _say_stopping(stop: threading.Event) -> None:
+    """Say so the moment a signal comes: stopping the processes takes seconds."""
+    stop.wait()
+    print("\nstopping: ending every process and writing the report", file=sys.stderr, flush=True)
 
 
 def _positive(text: str) -> bool:
@@ -48,7 +82,7 @@ def _positive(text: str) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the mission; 0 when every target was locked, 1 when not."""
+    """Run the mission; its exit status as the module's text says."""
     sc = load_scenario(args.scenario)
     if args.key:
         load_key(args.key)
@@ -68,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
 
     stop = threading.Event()
     stop_on_signals(stop)
+    threading.Thread(target=_say_stopping, args=(stop,), name="say-stopping", daemon=True).start()
     lockstep = args.speedup is None
     mission = Mission(
         Path(args.scenario),
@@ -79,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
         method=args.method,
     )
     try:
-        report = mission.run(stop, _progress if sys.stderr.isatty() else None)
+        report = mission.run(stop, Progress(sys.stderr.isatty()))
     except MissionError as exc:
         print(f"\nerror: {exc}", file=sys.stderr)
         return 1
@@ -93,5 +128,8 @@ def run(args: argparse.Namespace) -> int:
         )
         print(f"target ({where}): {state}")
     wall, where = report["wall_time_s"], args.out / "report.json"
-    print(f"sim {report['sim_time_s']} s in {wall} s wall; report {where}")
+    print(f"stopped: {report['stop_reason']}; sim {report['sim_time_s']} s in {wall} s wall; "
+          f"report {where}")  # fmt: skip
+    if report["stop_reason"] == "interrupted":
+        return INTERRUPTED
     return 0 if report["all_locked"] else 1

@@ -87,6 +87,7 @@ class Mission:
         self.actions = schedule(sc.faults)
         self.faults: list[dict[str, Any]] = []  # what was done, for the report
         self.injected: list[tuple[dict[str, Any], Injector]] = []  # mesh faults, their records
+        self.stop_reason = ""  # set when the run ends: "all locked", "time limit", ...
 
     # ------------------------------------------------------------------ processes
     def _start(self, name: str, *args: str) -> None:
@@ -217,15 +218,12 @@ class Mission:
         w = self.watch
         try:
             self.start(stop)
-            while not stop.is_set():
-                if w.all_locked or w.t >= self.sc.limits.max_time_s - 1e-6:
-                    break
-                if self.procs["sim"].poll() is not None:
-                    break
+            while not (reason := self._stop_reason(stop)):
                 self._faults_due(session)
                 if progress:
                     progress(w)
                 stop.wait(POLL_S)
+            self.stop_reason = reason
         finally:
             w.end()
             self.stop()
@@ -233,6 +231,18 @@ class Mission:
                 s.undeclare()
             session.close()
         return self.finish(time.monotonic() - wall0)
+
+    def _stop_reason(self, stop: threading.Event) -> str:
+        """Why the mission is over (one of STOP_REASONS), or "" while it goes on."""
+        if stop.is_set():
+            return "interrupted"
+        if self.watch.all_locked:
+            return "all locked"
+        if self.watch.t >= self.sc.limits.max_time_s - 1e-6:
+            return "time limit"
+        if (code := self.procs["sim"].poll()) is not None:
+            return f"sim exited ({code})"
+        return ""
 
     def stop(self) -> None:
         """The agents first, and gone before the rest are told: the sim is still there for
@@ -266,6 +276,7 @@ class Mission:
             robots=self.robots,
             faults=sorted(self.faults + self._scenario_faults(), key=lambda f: f["at_s"]),
             gcs=json.loads(gcs_path.read_text()) if gcs_path.exists() else None,
+            stop_reason=self.stop_reason,
         )
         rep = report(self.watch, facts)
         (self.out / "report.json").write_text(json.dumps(rep, indent=2) + "\n")

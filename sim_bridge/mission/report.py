@@ -46,6 +46,8 @@ class RunFacts:
     robots: dict[int, RobotFacts]
     faults: list[dict[str, Any]]  # each launcher or scenario fault and what it did
     gcs: Mapping[str, Any] | None  # the ground station's own report.json, if it wrote one
+    # why the mission ended: all locked, time limit, interrupted, or sim exited (<status>)
+    stop_reason: str = ""
 
 
 _RULES = m.FailsafeCounts.__struct_fields__  # the failsafe rules, by name
@@ -184,6 +186,7 @@ def report(w: Watch, facts: RunFacts) -> dict[str, Any]:
     return {
         "scenario": w.sc.name,
         "all_locked": w.all_locked,
+        "stop_reason": facts.stop_reason,
         "targets": targets,
         "sim_time_s": round(w.t, 3),
         "wall_time_s": round(facts.wall_s, 3),

@@ -48,6 +48,7 @@ def test_mission_runs_every_process_and_reports_the_lock(twice):
     assert "locked at" in stdout
     report = json.loads((out / "report.json").read_text())
     assert report["all_locked"] and report["mode"] == "lockstep"
+    assert report["stop_reason"] == "all locked"
     (target,) = report["targets"]
     assert target["locked"] and target["locked_by"] == 1
     assert 0 < target["locked_at_s"] <= report["sim_time_s"]
@@ -142,12 +143,29 @@ def test_ctrl_c_stops_every_process_and_still_reports(tmp_path):
         sim_log.exists() and " t=1.0 s " in sim_log.read_text()
     ):
         time.sleep(0.2)
+    lines: list[tuple[float, str]] = []  # stderr, as read: the time each line came
+
+    def read() -> None:
+        for line in p.stderr:
+            lines.append((time.monotonic(), line))
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    signalled = time.monotonic()
     p.send_signal(signal.SIGINT)
-    stdout, stderr = p.communicate(timeout=60)
-    assert p.returncode == 1, stdout + stderr  # stopped before any target was locked
-    assert "not locked" in stdout
+    stdout = p.stdout.read()
+    p.wait(timeout=60)
+    reader.join(10)
+    stderr = "".join(line for _, line in lines)
+    assert p.returncode == 130, stdout + stderr  # interrupted, not "not locked" (1)
+    said = [t for t, line in lines if line.startswith("stopping")]
+    assert said and said[0] - signalled < 1.0, stderr  # at once, not when all has stopped
+    # not a terminal: plain progress lines, no carriage returns
+    assert any(line.startswith(("t=", "starting")) for _, line in lines) and "\r" not in stderr
+    assert "not locked" in stdout and "stopped: interrupted" in stdout
     report = json.loads((out / "report.json").read_text())
     assert not report["all_locked"] and report["sim_time_s"] > 0
+    assert report["stop_reason"] == "interrupted"
     assert_all_exited_cleanly(report, out)
     left = subprocess.run(["pgrep", "-f", str(sc)], capture_output=True, text=True).stdout
     assert not left.strip(), f"processes left behind: {left}"
