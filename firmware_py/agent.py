@@ -7,7 +7,7 @@
 |                |       |        | for the acoustic emulator to deliver through this tick        |
 | stage          | 5 Hz  | 20 ms  | the search brain (firmware_py.search), unchanged              |
 | modem_tx       | 5 Hz  | 2 ms   | the brain's frames to the modem                               |
-| heartbeat      | 1 Hz  | 5 ms   | MAVLink HEARTBEAT, SYS_STATUS, NAMED_VALUE_FLOAT/INT          |
+| heartbeat      | 1 Hz  | 5 ms   | CAN FcHeartbeat; MAVLink HEARTBEAT, SYS_STATUS, NAMED_VALUE_* |
 | telemetry_pose | 5 Hz  | 2 ms   | MAVLink ATTITUDE, LOCAL_POSITION_NED                          |
 | telemetry      | 10 Hz | 5 ms   | MAVLink STATUSTEXT out, commands in                           |
 | failsafe       | 10 Hz | 2 ms   | the failsafe rules but ``stall`` (the watchdog's)             |
@@ -68,7 +68,14 @@ from protocol import thrusters
 from protocol import topics as T
 from protocol.acoustic import Stage, StatusFlag
 from protocol.clock import ClockError, TickClock
-from protocol.thrusters import CanFrameError, EscFault, EscHeartbeat, EscStatus
+from protocol.thrusters import (
+    CanFrameError,
+    EscFault,
+    EscHeartbeat,
+    EscStatus,
+    FcHeartbeat,
+    FcState,
+)
 
 log = logging.getLogger("asr.agent")
 
@@ -175,6 +182,7 @@ class Agent:
         self.inbox: list[bytes] = []  # what modem_rx took, for this tick's stage run
         self.outbox: list[bytes] = []  # the brain's frames, for this tick's modem_tx
         self.jet_faults = [EscFault(0)] * thrusters.NUM_THRUSTERS
+        self._fc_counter = -1  # the FcHeartbeat's: its first goes out as 0
         self.jet_current_a = [0.0] * thrusters.NUM_THRUSTERS  # the ESCs' last reports
         self.bus_voltage_v: float | None = None  # from the ESC heartbeat: SYS_STATUS's battery
         self._texts: deque[mp.StatusText] = deque()  # both threads append, telemetry sends
@@ -306,22 +314,35 @@ class Agent:
             out |= f
         return out
 
+    def _fc_heartbeat(self) -> None:
+        """The DBC's FcHeartbeat (0x131, 1 Hz): the ESC and a bus tool see the agent alive."""
+        if self.failsafes.active:
+            state = FcState.FAILSAFE
+        else:
+            state = FcState.ARMED if self.armed else FcState.STANDBY
+        with self._can_lock:
+            self._fc_counter = (self._fc_counter + 1) % 256
+            self._send_frame(thrusters.encode(FcHeartbeat(self._fc_counter, state)))
+
+    def _send_frame(self, frame: can.Message) -> None:
+        """One frame on the bus, counted and logged; the caller holds ``_can_lock``."""
+        try:
+            self.bus.send(frame)
+        except can.CanError:
+            self.can.send_errors += 1
+            return
+        self.can.sent += 1
+        if self.can_log is not None:
+            frame.timestamp, frame.is_rx = self.clock.t, False
+            self.can_log(frame)
+
     def _send_setpoints(self, jets: JetCommand, enable: bool) -> None:
         """One round of set-points, a frame per jet. The loop and the stall watchdog both
         send: a round, its rolling counter, the sent count and the log go under one lock."""
         with self._can_lock:
             self.counter = (self.counter + 1) % 16
             for sp in setpoints(jets, self.counter, enable):
-                frame = thrusters.encode(sp)
-                try:
-                    self.bus.send(frame)
-                except can.CanError:
-                    self.can.send_errors += 1
-                    continue
-                self.can.sent += 1
-                if self.can_log is not None:
-                    frame.timestamp, frame.is_rx = self.clock.t, False
-                    self.can_log(frame)
+                self._send_frame(thrusters.encode(sp))
 
     def _control(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         action = self.failsafes.action
@@ -502,6 +523,7 @@ class Agent:
 
     # ------------------------------------------------------------------ telemetry
     def _heartbeat(self, t: float) -> None:
+        self._fc_heartbeat()
         mav = self.mav
         if mav is None:
             return

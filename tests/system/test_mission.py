@@ -11,11 +11,13 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import can
+import numpy as np
 import pytest
 from helpers import SCENARIOS, assert_all_exited_cleanly, robots_toml, run_mission, small_scenario
 
 from protocol.mission_key import write_key
 from protocol.scenario import parse_scenario
+from protocol.thrusters import FC_HEARTBEAT_ID
 from sim_bridge.mission.launcher import Mission, MissionError
 
 # one robot 4 m from the target: it notices at once and locks alone
@@ -69,6 +71,12 @@ def test_mission_runs_every_process_and_reports_the_lock(twice):
     # the report has the agent's final status: the log and it agree, the goodbye included
     assert len(sent) == robot["can"]["sent_by_agent"]
     assert any(f.is_rx for f in frames)
+    # the DBC's FcHeartbeat, once a sim second, its counter counting
+    beats = [f for f in sent if f.arbitration_id == FC_HEARTBEAT_ID]
+    assert [f.data[0] for f in beats] == list(range(len(beats)))
+    assert abs(len(beats) - report["sim_time_s"]) <= 2 and np.allclose(
+        np.diff([f.timestamp for f in beats]), 1.0
+    )
     # none lost: the agents stop first, and the sim takes everything, their goodbye too
     assert robot["can"]["sent_by_agent"] == robot["can"]["taken_by_esc"], robot["can"]
     assert robot["mavlink"]["received_by_gcs"] > 0 and robot["mavlink"]["agent_received"]["signed"]
