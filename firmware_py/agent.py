@@ -68,6 +68,7 @@ from protocol import thrusters
 from protocol import topics as T
 from protocol.acoustic import Stage, StatusFlag
 from protocol.clock import ClockError, TickClock
+from protocol.geodesy import to_geodetic
 from protocol.thrusters import (
     CanFrameError,
     EscFault,
@@ -80,6 +81,7 @@ from protocol.thrusters import (
 log = logging.getLogger("asr.agent")
 
 MODEM_WAIT_S = 1.0  # lockstep: how long modem_rx waits for the acoustic emulator
+HOME_PERIOD_S = 10.0  # sim seconds between HOME_POSITION and GPS_GLOBAL_ORIGIN
 WATCHDOG_PERIOD_S = 0.1  # wall seconds between the stall watchdog's looks
 
 
@@ -185,6 +187,8 @@ class Agent:
         self._fc_counter = -1  # the FcHeartbeat's: its first goes out as 0
         self.jet_current_a = [0.0] * thrusters.NUM_THRUSTERS  # the ESCs' last reports
         self.bus_voltage_v: float | None = None  # from the ESC heartbeat: SYS_STATUS's battery
+        self._fixes: deque[m.Fix] = deque(maxlen=8)  # USBL fixes not yet sent as GPS_RAW_INT
+        self._home_due = 0.0  # agent time of the next HOME_POSITION and GPS_GLOBAL_ORIGIN
         self._texts: deque[mp.StatusText] = deque()  # both threads append, telemetry sends
         self._n_events = 0
         self._can_lock = threading.Lock()
@@ -271,6 +275,7 @@ class Agent:
                 self.ekf.update_depth(msg)
             elif isinstance(msg, m.Fix):
                 self.ekf.update_fix(msg)
+                self._fixes.append(msg)  # for GPS_RAW_INT
             elif isinstance(msg, m.Intensity):
                 self.intensity = self.last_intensity = msg.value
             elif isinstance(msg, m.Sonar):
@@ -558,6 +563,15 @@ class Agent:
         rates = imu.gyro_rad_s if imu else (0.0, 0.0, 0.0)
         mav.attitude(t, rpy, rates)
         mav.local_position(t, self.ekf.position, self.ekf.velocity)
+        origin = self.cfg.origin_deg
+        mav.global_position(t, to_geodetic(origin, self.ekf.position), self.ekf.velocity,
+                            self.ekf.yaw)  # fmt: skip
+        while self._fixes:
+            fix = self._fixes.popleft()
+            mav.gps_raw(fix.t_measured, to_geodetic(origin, fix.position_m), fix.sd_m)
+        if t >= self._home_due:  # a GCS needs both to place the robot and its frame
+            self._home_due = t + HOME_PERIOD_S
+            mav.home(to_geodetic(origin, self.cfg.start_position), to_geodetic(origin, (0, 0, 0)))
 
     def _telemetry(self, t: float) -> None:
         self._send_texts()

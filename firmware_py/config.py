@@ -29,6 +29,7 @@ class AgentConfig:
     model: RobotModel
     sensors: Sensors
     water_density_kg_m3: float
+    origin_deg: tuple[float, float]  # the world's corner on the Earth (protocol/geodesy.py)
     key: bytes
     seed: int
     method: str = "iabc"
@@ -56,6 +57,7 @@ def from_scenario(sc: Scenario, robot_id: int, key: bytes, **extra: object) -> A
         model=sc.robot_model,
         sensors=sc.sensors,
         water_density_kg_m3=sc.world.water_density_kg_m3,
+        origin_deg=sc.world.origin_deg,
         key=key,
         seed=sc.seed,
         params=sc.search,

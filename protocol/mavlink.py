@@ -39,6 +39,9 @@ TELEMETRY_RATES_HZ: dict[str, float] = {
     "SYS_STATUS": 1.0,
     "ATTITUDE": 5.0,
     "LOCAL_POSITION_NED": 5.0,
+    "GLOBAL_POSITION_INT": 5.0,
+    "HOME_POSITION": 0.1,
+    "GPS_GLOBAL_ORIGIN": 0.1,
     "NAMED_VALUE_FLOAT": 1.0,  # each name
     "NAMED_VALUE_INT": 1.0,  # each name
 }

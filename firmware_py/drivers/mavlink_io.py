@@ -9,6 +9,7 @@ sequence number and signing timestamp are not safe from two threads.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import Counter
@@ -19,6 +20,7 @@ from pymavlink.dialects.v20 import common as mav
 from protocol import mavlink as mp
 from protocol import messages as m
 from protocol.acoustic import Stage
+from protocol.geodesy import e7
 from protocol.transport.mavlink_link import Frame, check_command, open_link, send_ack
 
 # a command handler returns None to accept, or the reason it refuses
@@ -69,6 +71,35 @@ class MavlinkIO:
     def local_position(self, t: float, pos: Sequence[float], vel: Sequence[float]) -> None:
         # the scenario frame is NED already (protocol/vehicle.py)
         self._send("LOCAL_POSITION_NED", _ms(t), *map(float, pos), *map(float, vel))
+
+    def global_position(
+        self, t: float, lla: Sequence[float], vel: Sequence[float], yaw_rad: float
+    ) -> None:
+        """GLOBAL_POSITION_INT: latitude, longitude, altitude (m above sea level: minus the
+        depth, which is also the altitude relative to home), NED velocity, heading."""
+        lat, lon, alt = lla
+        vx, vy, vz = (round(v * 100) for v in vel)
+        hdg = round(math.degrees(yaw_rad) * 100) % 36000
+        self._send("GLOBAL_POSITION_INT", _ms(t), e7(lat), e7(lon), round(alt * 1000),
+                   round(alt * 1000), vx, vy, vz, hdg)  # fmt: skip
+
+    def gps_raw(self, t_measured: float, lla: Sequence[float], sd_m: float) -> None:
+        """GPS_RAW_INT for one USBL fix: the robot's raw position sensor (a 3D fix; its sd
+        as eph), stamped with when it was measured, so that log tools see a track."""
+        lat, lon, alt = lla
+        eph, unknown = min(round(sd_m * 100), 0xFFFE), 0xFFFF  # epv, vel, cog not measured
+        t_us, fix3d = round(max(t_measured, 0.0) * 1e6), mav.GPS_FIX_TYPE_3D_FIX
+        self._send("GPS_RAW_INT", t_us, fix3d, e7(lat), e7(lon), round(alt * 1000), eph,
+                   unknown, unknown, unknown, 255)  # fmt: skip
+
+    def home(self, home_lla: Sequence[float], origin_lla: Sequence[float]) -> None:
+        """HOME_POSITION (where the robot was launched) and GPS_GLOBAL_ORIGIN (the world's
+        corner: the origin of LOCAL_POSITION_NED)."""
+        lat, lon, alt = home_lla
+        self._send("HOME_POSITION", e7(lat), e7(lon), round(alt * 1000), 0.0, 0.0, 0.0,
+                   [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)  # fmt: skip
+        lat, lon, alt = origin_lla
+        self._send("GPS_GLOBAL_ORIGIN", e7(lat), e7(lon), round(alt * 1000))
 
     def named_float(self, t: float, name: mp.NamedFloat, value: float) -> None:
         self._send("NAMED_VALUE_FLOAT", _ms(t), name.value.encode(), float(value))

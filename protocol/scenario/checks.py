@@ -68,6 +68,12 @@ def check(sc: Scenario) -> None:
 
 
 def _check_world(sc: Scenario) -> None:
+    lat, lon = sc.world.origin_deg
+    _finite("world.origin_deg", (lat, lon))
+    if not (-85.0 <= lat <= 85.0 and -180.0 <= lon <= 180.0):
+        raise ScenarioError(
+            "world.origin_deg", f"({lat}, {lon}) is not a latitude within 85 deg and a longitude"
+        )
     for i, (s, most) in enumerate(zip(sc.world.size_m, MAX_WORLD_M, strict=True)):
         _positive(f"world.size_m[{i}]", s)
         if s > most:

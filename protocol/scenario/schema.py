@@ -34,6 +34,9 @@ class World(_Table):
     water_density_kg_m3: float = 1025.0
     temperature_c: float = 15.0  # for the sound speed (Mackenzie 1981)
     salinity_ppt: float = 35.0
+    # where the world's corner is (latitude, longitude), for the robots' global position
+    # on a map (protocol/geodesy.py); by default Kunming Lake in Beijing: water, not 0, 0
+    origin_deg: tuple[float, float] = (39.9990, 116.2640)
 
 
 class Signal(_Table):

@@ -17,9 +17,12 @@ from helpers import (
     small_scenario,
     truth_listener,
 )
+from pymavlink.mavextra import distance_lat_lon
 
 from protocol import mavlink as mp
+from protocol.geodesy import to_geodetic
 from protocol.mission_key import write_key
+from protocol.scenario import parse_scenario
 from protocol.transport.mavlink_link import open_link, send_command
 
 
@@ -218,7 +221,7 @@ def test_sim_lost_trips_when_the_sim_freezes_and_clears_or_ends_the_agent(tmp_pa
         gcs.close()
 
 
-def test_sys_status_carries_the_thruster_bus_and_every_named_value_is_sent(robot_and_gcs):
+def test_sys_status_the_named_values_and_the_global_position_are_sent(robot_and_gcs):
     """Issue 17: SYS_STATUS said 0 V while the ESCs reported about 12.4 V on the bus, and
     four documented NAMED_VALUE names (fitness, intensity, alliance, iter) were never sent."""
     from sim_bridge.world.esc import BATTERY_RESISTANCE_OHM, BATTERY_V
@@ -238,3 +241,23 @@ def test_sys_status_carries_the_thruster_bus_and_every_named_value_is_sent(robot
         if f is not None and f.msg.get_type() in ("NAMED_VALUE_FLOAT", "NAMED_VALUE_INT"):
             names.add(f.msg.name)
     assert names == {n.value for n in mp.NAMED_VALUES}
+
+    # a map can place it: GLOBAL_POSITION_INT from the EKF, HOME_POSITION at its launch
+    # point (50, 50, 20) and GPS_GLOBAL_ORIGIN at the world's corner, both at sea level
+    origin = parse_scenario(ONE_ROBOT).world.origin_deg
+    home = to_geodetic(origin, (50.0, 50.0, 20.0))
+    seen = {}
+    deadline = time.monotonic() + 20
+    kinds = ("GLOBAL_POSITION_INT", "HOME_POSITION", "GPS_GLOBAL_ORIGIN")
+    while time.monotonic() < deadline and len(seen) < len(kinds):
+        f = gcs.recv(0.1)
+        if f is not None and f.msg.get_type() in kinds and f.msg.get_srcSystem() == 1:
+            seen[f.msg.get_type()] = f.msg
+    assert set(seen) == set(kinds)
+    assert (seen["GPS_GLOBAL_ORIGIN"].latitude, seen["GPS_GLOBAL_ORIGIN"].longitude) == (
+        round(origin[0] * 1e7), round(origin[1] * 1e7))  # fmt: skip
+    assert (seen["HOME_POSITION"].latitude, seen["HOME_POSITION"].altitude) == (
+        round(home[0] * 1e7), -20000)  # fmt: skip
+    gp = seen["GLOBAL_POSITION_INT"]
+    assert distance_lat_lon(gp.lat / 1e7, gp.lon / 1e7, home[0], home[1]) < 20.0
+    assert gp.alt < 0 and gp.relative_alt == gp.alt  # under water: below sea level

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import sys
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import can
 import numpy as np
@@ -65,6 +67,14 @@ def test_mission_runs_every_process_and_reports_the_lock(twice):
     assert robot["path_length_m"] > 0
     assert_all_exited_cleanly(report, out)
     assert (out / "mission.tlog").stat().st_size > 0
+    # pymavlink's flight tools see a track: the USBL fixes as GPS_RAW_INT, one robot's
+    summary = subprocess.run(
+        [sys.executable, str(Path(sys.executable).with_name("mavsummarize.py")), "--dialect",
+         "common", "--condition", "GPS_RAW_INT.get_srcSystem()==1", str(out / "mission.tlog")],
+        capture_output=True, text=True, timeout=120, check=True,
+    ).stdout  # fmt: skip
+    travelled = float(re.search(r"Total distance : ([\d.]+)m", summary).group(1))
+    assert 0.5 * robot["path_length_m"] < travelled < 2.0 * robot["path_length_m"], summary
     # the robot's CAN log reads back with python-can: set-points out, ESC status in
     frames = list(can.LogReader(out / "can" / "robot1.log"))
     sent = [f for f in frames if not f.is_rx]
