@@ -206,6 +206,24 @@ BAD = [
         "world.size_m[2]",
         "acoustic frames",
     ),
+    (
+        "origin-off-the-earth",
+        replace(
+            "size_m = [100.0, 100.0, 100.0]",
+            "size_m = [100.0, 100.0, 100.0]\norigin_deg = [91.0, 10.0]",
+        ),
+        "world.origin_deg",
+        "latitude",
+    ),
+    (
+        "origin-nan",
+        replace(
+            "size_m = [100.0, 100.0, 100.0]",
+            "size_m = [100.0, 100.0, 100.0]\norigin_deg = [nan, 10.0]",
+        ),
+        "world.origin_deg",
+        "finite",
+    ),
     ("acoustic-missing-profile", PAPER + "\n[acoustic]\nloss = 0.1\n", "acoustic.profile", "miss"),
     (
         "model-negative",
