@@ -11,6 +11,7 @@ modules; this is the shell that wires them to Zenoh and CAN.
 from __future__ import annotations
 
 import logging
+import math
 import secrets
 import threading
 import time
@@ -75,6 +76,7 @@ class SimBridge:
         expected = set(self.ids) if opts.lockstep and opts.expect_agents else set()
         self.barrier = Barrier(opts.ack_timeout_s, expected=expected)
         self.can_received = dict.fromkeys(self.ids, 0)
+        self._can_heard_t = dict.fromkeys(self.ids, -math.inf)  # sim time of each bus's last frame
         self.can_dropped = dict.fromkeys(self.ids, 0)
         self.rejected: Counter[str] = Counter()  # by topic; reported as one mesh_rejected
         self._acks: deque[m.ClockAck] = deque()
@@ -135,6 +137,7 @@ class SimBridge:
         rate, until = self._can_loss.get(rid, (0.0, -1.0))
         while (msg := bus.recv(timeout=0.0)) is not None:
             self.can_received[rid] += 1
+            self._can_heard_t[rid] = self.t
             if self.t < until and self.rng.random() < rate:
                 self.can_dropped[rid] += 1
                 continue
@@ -231,6 +234,13 @@ class SimBridge:
                 self._can_in(rid, bus)
         return False
 
+    def _agents_live(self) -> int:
+        """In lockstep the agents in the barrier; paced, where agents do not acknowledge,
+        those heard on their CAN bus in the last sim second (the status line said 0)."""
+        if self.opts.lockstep:
+            return len(self.barrier.members)
+        return sum(1 for t in self._can_heard_t.values() if self.t - t <= 1.0)
+
     def _status(self) -> None:
         wall_rtf = self.pacer.real_time_factor(time.monotonic(), self.t)
         ph = self.physics
@@ -240,7 +250,7 @@ class SimBridge:
             self.t,
             self.tick,
             wall_rtf,
-            len(self.barrier.members),
+            self._agents_live(),
             int(ph.collision_count.sum()),
             sum(self.can_received.values()),
             sum(sum(e.bad.values()) for e in self.escs.values()),

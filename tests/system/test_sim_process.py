@@ -164,3 +164,25 @@ def test_a_silent_agent_is_dropped_from_the_lockstep_and_the_sim_goes_on(tmp_pat
     assert p.returncode == 0
     assert "agent 1 silent at tick" in err and "dropped from the lockstep" in err
     assert "stopped at t=30.00 s" in err
+
+
+def test_a_paced_sims_status_line_counts_the_agents_it_hears(tmp_path):
+    """Issue 17: paced, where agents do not acknowledge ticks, it said agents=0."""
+    sc = tmp_path / "one.toml"
+    sc.write_text(ONE_ROBOT)
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    sim = start_sim(sc, ep, "--duration", "60")
+    agent = subprocess.Popen(
+        [sys.executable, "-m", "asr_swarm", "agent", "--scenario", str(sc), "--id", "1",
+         "--connect", ep, "--gcs", "none", "--goto", "50,50,25"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        deadline, line = time.monotonic() + 45, ""
+        while "agents=1 " not in line and time.monotonic() < deadline:
+            line = sim.stderr.readline()
+        assert "agents=1 " in line, line
+    finally:
+        for p in (agent, sim):
+            p.terminate()
+            p.wait(10)
