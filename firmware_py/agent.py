@@ -81,7 +81,7 @@ from protocol.thrusters import (
 log = logging.getLogger("asr.agent")
 
 MODEM_WAIT_S = 1.0  # lockstep: how long modem_rx waits for the acoustic emulator
-HOME_PERIOD_S = 10.0  # sim seconds between HOME_POSITION and GPS_GLOBAL_ORIGIN
+HOME_PERIOD_S = 1.0 / mp.TELEMETRY_RATES_HZ["HOME_POSITION"]  # with GPS_GLOBAL_ORIGIN
 WATCHDOG_PERIOD_S = 0.1  # wall seconds between the stall watchdog's looks
 
 
@@ -189,6 +189,8 @@ class Agent:
         self.bus_voltage_v: float | None = None  # from the ESC heartbeat: SYS_STATUS's battery
         self._fixes: deque[m.Fix] = deque(maxlen=8)  # USBL fixes not yet sent as GPS_RAW_INT
         self._home_due = 0.0  # agent time of the next HOME_POSITION and GPS_GLOBAL_ORIGIN
+        self._home_lla = to_geodetic(cfg.origin_deg, cfg.start_position)
+        self._origin_lla = to_geodetic(cfg.origin_deg, (0.0, 0.0, 0.0))
         self._texts: deque[mp.StatusText] = deque()  # both threads append, telemetry sends
         self._n_events = 0
         self._can_lock = threading.Lock()
@@ -511,9 +513,10 @@ class Agent:
             if rules["stall"].tripped:
                 self.stall_watchdog += 1  # the loop is blocked: nobody else tells the ESCs
                 self._disable_thrusters()
-            if rules["sim_lost"].tripped and rules["sim_lost"].action is Action.SURFACE:
+            lost = rules["sim_lost"]
+            if lost.tripped and lost.action is Action.SURFACE and not self.sim_gone:
                 log.error("robot %d: no tick from the sim for %g s: stopping", self.id,
-                          rules["sim_lost"].timeout_s)  # fmt: skip
+                          lost.timeout_s)  # fmt: skip
                 self.sim_gone = True
 
     def _disable_thrusters(self) -> None:
@@ -571,7 +574,7 @@ class Agent:
             mav.gps_raw(fix.t_measured, to_geodetic(origin, fix.position_m), fix.sd_m)
         if t >= self._home_due:  # a GCS needs both to place the robot and its frame
             self._home_due = t + HOME_PERIOD_S
-            mav.home(to_geodetic(origin, self.cfg.start_position), to_geodetic(origin, (0, 0, 0)))
+            mav.home(self._home_lla, self._origin_lla)
 
     def _telemetry(self, t: float) -> None:
         self._send_texts()

@@ -140,15 +140,12 @@ class MavlinkIO:
         if kind not in mp.COMMAND_MESSAGES:
             return
         refusal = check_command(frame) or handle(msg)
-        if refusal is None:
-            self.commands["accepted"] += 1
-            with self._lock:
-                send_ack(self.link, msg, mp.RESULT_ACCEPTED)
-            return
-        self.commands[f"refused: {refusal.value}"] += 1
+        self.commands["accepted" if refusal is None else f"refused: {refusal.value}"] += 1
         with self._lock:
-            send_ack(self.link, msg, mp.REFUSAL_RESULT[refusal])
-        self.text(mp.refused_text(int(getattr(msg, "command", 0)), refusal))
+            send_ack(self.link, msg, mp.RESULT_ACCEPTED if refusal is None
+                     else mp.REFUSAL_RESULT[refusal])  # fmt: skip
+        if refusal is not None:
+            self.text(mp.refused_text(int(getattr(msg, "command", 0)), refusal))
 
 
 def _ms(t: float) -> int:

@@ -106,6 +106,9 @@ def _yaw_residual(z: Arr, hx: Arr) -> Arr:
     return (z - hx + math.pi) % (2.0 * math.pi) - math.pi
 
 
+_RESIDUAL = {"yaw": _yaw_residual, "depth": _residual, "fix": _residual}  # z - h(x), by sensor
+
+
 def _jacobian(x: Arr, H: Arr) -> Arr:
     return H
 
@@ -409,22 +412,20 @@ class NavEkf:
         measured axes, or the yaw) to the innovation, then take the measurement (it now
         passes, being expected)."""
         H = _H[upd.sensor]
-        residual = _yaw_residual if upd.sensor == "yaw" else _residual
-        innovation = residual(upd.z, H @ self._kf.x)
+        innovation = _RESIDUAL[upd.sensor](upd.z, H @ self._kf.x)
         widen = float(np.max(innovation**2)) + float(np.max(np.diag(upd.R)))
         P = self._kf.P.copy()
-        if upd.sensor == "yaw":
-            P[YAW, YAW] += widen
-        for a in np.flatnonzero(H[:, POS].any(axis=0)):
+        for a in np.flatnonzero(H.any(axis=0)):  # the states this sensor measures
             P[a, a] += widen
-            P[3 + a, 3 + a] += self._sigma_v2
+            if a < 3:  # a position axis: its velocity too
+                P[3 + a, 3 + a] += self._sigma_v2
         self._kf.P = P
         self._apply(upd)
         self.resets[upd.sensor] += 1
 
     def _apply(self, upd: _Update) -> None:
         H = _H[upd.sensor]
-        residual = _yaw_residual if upd.sensor == "yaw" else _residual
+        residual = _RESIDUAL[upd.sensor]
         self._kf.update(upd.z, _jacobian, _hx, R=upd.R, args=(H,), hx_args=(H,), residual=residual)
         x = self._kf.x  # a new array: filterpy does not update in place
         x[YAW] = wrap_angle(x[YAW])

@@ -233,7 +233,7 @@ class Mission:
         return self.finish(time.monotonic() - wall0)
 
     def _stop_reason(self, stop: threading.Event) -> str:
-        """Why the mission is over (one of STOP_REASONS), or "" while it goes on."""
+        """Why the mission is over (the report's ``stop_reason``), or "" while it goes on."""
         if stop.is_set():
             return "interrupted"
         if self.watch.all_locked:
