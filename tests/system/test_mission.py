@@ -96,9 +96,12 @@ def test_mission_runs_every_process_and_reports_the_lock(twice):
     assert len(trace["robots"]["1"]["truth"]["t"]) > 10
 
 
-def _until(frames: list[can.Message], t: float) -> list[tuple]:
+def _before(frames: list[can.Message], t: float) -> list[tuple]:
+    # before the last lock's tick, not through it: the frames of that tick race the
+    # launcher's stop (an agent may be stopped before its fast loop runs it; seen once
+    # in CI, four frames of robot 3 at the lock's 36.2 s in one run and not the other)
     return [(f.timestamp, f.arbitration_id, f.is_rx, bytes(f.data)) for f in frames
-            if f.timestamp <= t]  # fmt: skip
+            if f.timestamp < t]  # fmt: skip
 
 
 def test_the_same_mission_twice_in_lockstep_is_the_same_bit_for_bit(twice):
@@ -118,7 +121,7 @@ def test_the_same_mission_twice_in_lockstep_is_the_same_bit_for_bit(twice):
             assert n > 10 and a[track]["t"][:n] == b[track]["t"][:n], (rid, track)
             assert a[track][values][:n] == b[track][values][:n], (rid, track)
         frames = [list(can.LogReader(o / "can" / f"robot{rid}.log")) for o in outs]
-        assert _until(frames[0], end) == _until(frames[1], end), rid
+        assert _before(frames[0], end) == _before(frames[1], end), rid
 
 
 @pytest.mark.parametrize(
