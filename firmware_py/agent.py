@@ -7,9 +7,9 @@
 |                |       |        | for the acoustic emulator to deliver through this tick        |
 | stage          | 5 Hz  | 20 ms  | the search brain (firmware_py.search), unchanged              |
 | modem_tx       | 5 Hz  | 2 ms   | the brain's frames to the modem                               |
-| heartbeat      | 1 Hz  | 5 ms   | CAN FcHeartbeat; MAVLink HEARTBEAT, SYS_STATUS, NAMED_VALUE_* |
-| telemetry_pose | 5 Hz  | 2 ms   | MAVLink ATTITUDE, LOCAL_POSITION_NED                          |
-| telemetry      | 10 Hz | 5 ms   | MAVLink STATUSTEXT out, commands in                           |
+| heartbeat      | 1 Hz  | 5 ms   | CAN FcHeartbeat; MAVLink HEARTBEAT                            |
+| telemetry      | 10 Hz | 5 ms   | MAVLink: STATUSTEXT out; commands and service requests in;    |
+|                |       |        | the telemetry streams that are due (firmware_py.telemetry)    |
 | failsafe       | 10 Hz | 2 ms   | the failsafe rules but ``stall`` (the watchdog's)             |
 | status         | 1 Hz  | 5 ms   | loop figures and counters on the mesh                         |
 
@@ -18,6 +18,11 @@ update_send): a frame that arrived by a tick reaches the brain on that tick, and
 brain's frames leave on it. The brain decodes each frame once and counts what it refuses.
 Frames that arrive while the brain is not running (disarmed, idle, returning, or --goto)
 are dropped and counted (``dropped_idle``): a stale bid or share would mislead it later.
+
+MAVLink services (firmware_py.services): the parameters are the ``[search]``, ``[control]``
+and ``[failsafe]`` settings (protocol/params.py), applied live and persisted to
+``params_file``; the mission is read only; DO_SET_MODE and SET_MODE choose the stages
+``CHOOSABLE_STAGES`` names, as MISSION_START and RETURN_TO_LAUNCH do.
 
 The agent starts disarmed with its thrusters disabled. It runs on the sim's clock ticks
 (``protocol.clock``); in lockstep it acknowledges each tick once its tasks are done,
@@ -47,6 +52,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import can
@@ -62,13 +68,15 @@ from firmware_py.estimation.health import EkfHealth
 from firmware_py.failsafe import Action, Failsafes
 from firmware_py.scheduler import Scheduler, Task
 from firmware_py.search import BrainConfig, BrainInput, EventKind, TargetFlag, make_brain
+from firmware_py.services import MissionService, ParamService, timesync_handler
+from firmware_py.telemetry import Telemetry
 from protocol import mavlink as mp
 from protocol import messages as m
+from protocol import params as P
 from protocol import thrusters
 from protocol import topics as T
 from protocol.acoustic import Stage, StatusFlag
 from protocol.clock import ClockError, TickClock
-from protocol.geodesy import to_geodetic
 from protocol.thrusters import (
     CanFrameError,
     EscFault,
@@ -77,11 +85,16 @@ from protocol.thrusters import (
     FcHeartbeat,
     FcState,
 )
+from protocol.transport.mavlink_link import check_sender
 
 log = logging.getLogger("asr.agent")
 
 MODEM_WAIT_S = 1.0  # lockstep: how long modem_rx waits for the acoustic emulator
-HOME_PERIOD_S = 1.0 / mp.TELEMETRY_RATES_HZ["HOME_POSITION"]  # with GPS_GLOBAL_ORIGIN
+MESSAGE_COMMANDS = frozenset({
+    mp.mav.MAV_CMD_REQUEST_MESSAGE, mp.mav.MAV_CMD_SET_MESSAGE_INTERVAL,
+    mp.mav.MAV_CMD_GET_MESSAGE_INTERVAL, mp.mav.MAV_CMD_GET_HOME_POSITION,
+    mp.mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+})  # fmt: skip
 WATCHDOG_PERIOD_S = 0.1  # wall seconds between the stall watchdog's looks
 
 
@@ -105,6 +118,8 @@ class Agent:
         autostart: bool = False,
         goto: tuple[float, float, float] | None = None,
         can_log: can.Listener | None = None,
+        params_file: Path | None = None,
+        param_overrides: dict[str, float] | None = None,
     ) -> None:
         self.cfg, self.bus, self.mav = cfg, bus, mav
         self.can_log = can_log  # every frame this robot sends and takes, stamped in agent time
@@ -151,8 +166,7 @@ class Agent:
                 Task("stage", 5.0, 0.020, self._stage),
                 Task("modem_tx", 5.0, 0.002, self._modem_tx),
                 Task("heartbeat", 1.0, 0.005, self._heartbeat),
-                Task("telemetry_pose", 5.0, 0.002, self._telemetry_pose),
-                Task("telemetry", 10.0, 0.005, self._telemetry),
+                Task("telemetry", mp.TELEMETRY_FASTEST_HZ, 0.005, self._telemetry),
                 Task("failsafe", 10.0, 0.002, self._check_failsafes),
                 Task("status", 1.0, 0.005, self._publish_status),
             ]
@@ -187,10 +201,8 @@ class Agent:
         self._fc_counter = -1  # the FcHeartbeat's: its first goes out as 0
         self.jet_current_a = [0.0] * thrusters.NUM_THRUSTERS  # the ESCs' last reports
         self.bus_voltage_v: float | None = None  # from the ESC heartbeat: SYS_STATUS's battery
-        self._fixes: deque[m.Fix] = deque(maxlen=8)  # USBL fixes not yet sent as GPS_RAW_INT
-        self._home_due = 0.0  # agent time of the next HOME_POSITION and GPS_GLOBAL_ORIGIN
-        self._home_lla = to_geodetic(cfg.origin_deg, cfg.start_position)
-        self._origin_lla = to_geodetic(cfg.origin_deg, (0.0, 0.0, 0.0))
+        self.new_fixes: deque[m.Fix] = deque(maxlen=8)  # USBL fixes not yet sent as GPS_RAW_INT
+        self.timeouts = cfg.failsafe  # as the parameters have them now
         self._texts: deque[mp.StatusText] = deque()  # both threads append, telemetry sends
         self._n_events = 0
         self._can_lock = threading.Lock()
@@ -206,6 +218,17 @@ class Agent:
         self.sim_gone = False  # ended by sim_lost with its action SURFACE
         self._stop = threading.Event()
         self._watchdog = threading.Thread(target=self._watch, name="stall-watchdog", daemon=True)
+        self.telemetry: Telemetry | None = None
+        self.params: ParamService | None = None
+        self._services: dict[str, Any] = {}
+        if mav is not None:
+            self.telemetry = Telemetry(self, mav)
+            settings = P.Settings(self.brain.cfg.params, cfg.control, cfg.failsafe)
+            self.params = ParamService(mav, settings, self._retune, params_file, param_overrides)
+            mission = MissionService(mav, [] if goto is None else [goto], cfg.origin_deg)
+            self._services = {**self.params.handlers, **mission.handlers,
+                              "TIMESYNC": timesync_handler(mav, lambda: self.clock.t),
+                              "SET_MODE": self._on_set_mode}  # fmt: skip
 
     # ------------------------------------------------------------------ the loop
     def run(self, stop: threading.Event, duration_s: float = math.inf) -> None:
@@ -277,7 +300,7 @@ class Agent:
                 self.ekf.update_depth(msg)
             elif isinstance(msg, m.Fix):
                 self.ekf.update_fix(msg)
-                self._fixes.append(msg)  # for GPS_RAW_INT
+                self.new_fixes.append(msg)  # for GPS_RAW_INT
             elif isinstance(msg, m.Intensity):
                 self.intensity = self.last_intensity = msg.value
             elif isinstance(msg, m.Sonar):
@@ -307,7 +330,7 @@ class Agent:
                 self.last.esc_heartbeat = t
         heartbeat_ok = (
             self.last.esc_heartbeat is not None
-            and t - self.last.esc_heartbeat < self.cfg.failsafe.esc_heartbeat_timeout_s
+            and t - self.last.esc_heartbeat < self.timeouts.esc_heartbeat_timeout_s
         )
         if heartbeat_ok and not self.esc_faults:
             self.last.esc = t
@@ -532,54 +555,14 @@ class Agent:
     # ------------------------------------------------------------------ telemetry
     def _heartbeat(self, t: float) -> None:
         self._fc_heartbeat()
-        mav = self.mav
-        if mav is None:
-            return
-        mav.heartbeat(self.stage, self.armed)
-        present = mp.SENSORS_ALL
-        healthy = present
-        if self.health.reason is not None:
-            healthy &= ~mp.SENSOR_EKF
-        if self.esc_faults:
-            healthy &= ~mp.SENSOR_THRUSTERS
-        fast = self.fast_task
-        mav.sys_status(present, healthy, min(1000, int(1000 * fast.worst_run / fast.period)),
-                       self.bus_voltage_v,
-                       sum(self.jet_current_a) if self.can.esc_status else None)  # fmt: skip
-        mav.named_float(t, mp.NamedFloat.EKF_PSTD, self._position_sd())
-        mav.named_float(t, mp.NamedFloat.SPEED_SP, self.speed)
-        if self.last_intensity is not None:
-            mav.named_float(t, mp.NamedFloat.INTENSITY, self.last_intensity)
-        if (fit := self.brain.fitness_here()) is not None:
-            mav.named_float(t, mp.NamedFloat.FITNESS, fit)
-        mav.named_int(t, mp.NamedInt.TARGET_N, self._locked_count())
-        alliance, capture = self.brain.alliance, self.brain.capture
-        mav.named_int(t, mp.NamedInt.ALLIANCE, alliance.leader if alliance else 0)
-        mav.named_int(t, mp.NamedInt.ITER, capture.iteration if capture else 0)
-
-    def _telemetry_pose(self, t: float) -> None:
-        mav = self.mav
-        if mav is None:
-            return
-        imu = self.imu
-        rpy = (imu.attitude_rad[0], imu.attitude_rad[1], self.ekf.yaw) if imu else (0, 0, 0)
-        rates = imu.gyro_rad_s if imu else (0.0, 0.0, 0.0)
-        mav.attitude(t, rpy, rates)
-        mav.local_position(t, self.ekf.position, self.ekf.velocity)
-        origin = self.cfg.origin_deg
-        mav.global_position(t, to_geodetic(origin, self.ekf.position), self.ekf.velocity,
-                            self.ekf.yaw)  # fmt: skip
-        while self._fixes:
-            fix = self._fixes.popleft()
-            mav.gps_raw(fix.t_measured, to_geodetic(origin, fix.position_m), fix.sd_m)
-        if t >= self._home_due:  # a GCS needs both to place the robot and its frame
-            self._home_due = t + HOME_PERIOD_S
-            mav.home(self._home_lla, self._origin_lla)
+        if self.mav is not None:
+            self.mav.heartbeat(self.stage, self.armed)
 
     def _telemetry(self, t: float) -> None:
         self._send_texts()
-        if self.mav is not None:
-            self.mav.poll(self._on_command)
+        if self.mav is not None and self.telemetry is not None:
+            self.mav.poll(self._on_command, self._services)
+            self.telemetry.run(t)
 
     def _send_texts(self) -> None:
         while self._texts:  # drained without a link too: nobody else would
@@ -587,27 +570,25 @@ class Agent:
             if self.mav is not None:
                 self.mav.text(text)
 
-    def _locked_count(self) -> int:
+    def locked_count(self) -> int:
         return sum(1 for i in self.brain.targets.values() if i.flag is TargetFlag.SEARCHED)
 
     def _on_command(self, msg: Any) -> mp.Refusal | None:
-        cmd = msg.command
-        if cmd == mp.mav.MAV_CMD_COMPONENT_ARM_DISARM:
+        cmd, mav = msg.command, mp.mav
+        if cmd == mav.MAV_CMD_COMPONENT_ARM_DISARM:
             if msg.param1 not in (0.0, 1.0):
                 return mp.Refusal.BAD_PARAM
             self.armed = msg.param1 == 1.0
             if not self.armed:
                 self.searching = False
             log.info("robot %d %s", self.id, "armed" if self.armed else "disarmed")
-        elif cmd == mp.mav.MAV_CMD_MISSION_START:
-            if not self.armed:
-                return mp.Refusal.NOT_NOW
-            self.searching, self.returning = True, False
-            self._texts.append(mp.stage_text(Stage.CRUISE))
-        elif cmd == mp.mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            self.returning, self.searching = True, False
-            self._texts.append(mp.stage_text(Stage.RETURN))
-        elif cmd == mp.mav.MAV_CMD_DO_CHANGE_SPEED:
+        elif cmd == mav.MAV_CMD_MISSION_START:
+            return self._choose(Stage.CRUISE)
+        elif cmd == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return self._choose(Stage.RETURN)
+        elif cmd == mav.MAV_CMD_DO_SET_MODE:
+            return self._set_mode(msg.param1, msg.param2)
+        elif cmd == mav.MAV_CMD_DO_CHANGE_SPEED:
             v = msg.param2
             if v == -2:
                 self.speed = self.cfg.model.max_speed_m_s
@@ -615,12 +596,82 @@ class Agent:
                 if not 0 < v <= self.cfg.model.max_speed_m_s:
                     return mp.Refusal.BAD_PARAM
                 self.speed = float(v)
+        elif cmd in MESSAGE_COMMANDS:
+            return self._message_command(cmd, msg)
         else:
             return mp.Refusal.UNSUPPORTED
         return None
 
+    def _message_command(self, cmd: int, msg: Any) -> mp.Refusal | None:
+        """The commands about messages: request one, change or tell a stream's rate."""
+        assert self.telemetry is not None
+        mav, tm = mp.mav, self.telemetry
+        if cmd == mav.MAV_CMD_GET_HOME_POSITION:
+            name: str | None = "HOME_POSITION"
+        elif cmd == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            name = "AUTOPILOT_VERSION"
+        elif math.isfinite(msg.param1) and msg.param1 == int(msg.param1):
+            name = mp.message_name(int(msg.param1))
+        else:
+            return mp.Refusal.BAD_PARAM
+        if cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            try:
+                tm.streams.set(name or "", msg.param2)
+            except ValueError:
+                return mp.Refusal.BAD_PARAM
+        elif cmd == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
+            if name is None:
+                return mp.Refusal.BAD_PARAM
+            tm.requested.append(("MESSAGE_INTERVAL", name))
+        elif name in mp.REQUESTABLE:
+            tm.requested.append((name, name))
+        else:
+            return mp.Refusal.UNSUPPORTED
+        return None
+
+    def _set_mode(self, base_mode: float, custom_mode: float) -> mp.Refusal | None:
+        """DO_SET_MODE and SET_MODE: the stage a user chose (``CHOOSABLE_STAGES``)."""
+        if not int(base_mode) & mp.mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return mp.Refusal.BAD_PARAM
+        try:
+            stage = Stage(int(custom_mode))
+        except ValueError:
+            return mp.Refusal.BAD_PARAM
+        return self._choose(stage)
+
+    def _choose(self, stage: Stage) -> mp.Refusal | None:
+        if stage not in mp.CHOOSABLE_STAGES:
+            return mp.Refusal.BAD_PARAM
+        if stage is Stage.CRUISE:
+            if not self.armed:
+                return mp.Refusal.NOT_NOW
+            self.searching, self.returning = True, False
+        elif stage is Stage.RETURN:
+            self.returning, self.searching = True, False
+        else:  # IDLE: stop searching, hold where it is
+            self.searching = self.returning = False
+            self.goal = self.ekf.position.copy()
+        self._texts.append(mp.stage_text(stage))
+        return None
+
+    def _on_set_mode(self, frame: Any) -> None:
+        """The SET_MODE message (deprecated, still what some GCSs send): as DO_SET_MODE,
+        acknowledged as ArduPilot does, with COMMAND_ACK for message id 11."""
+        assert self.mav is not None
+        msg = frame.msg
+        refusal = check_sender(frame) or self._set_mode(msg.base_mode, msg.custom_mode)
+        self.mav.answer(msg, mp.mav.MAVLINK_MSG_ID_SET_MODE, refusal)
+
+    def _retune(self, settings: P.Settings) -> None:
+        """Parameters set from the ground station, live: brain, controller, failsafes."""
+        self.brain.retune(settings.search)
+        self.controller.retune(settings.control)
+        with self._fs_lock:  # the watchdog reads the stall and sim_lost timeouts
+            self.failsafes.retime(settings.failsafe)
+            self.timeouts = settings.failsafe
+
     # ------------------------------------------------------------------ status
-    def _position_sd(self) -> float:
+    def position_sd(self) -> float:
         return float(np.sqrt(np.sum(self.ekf.position_sd**2)))
 
     def counters(self) -> m.AgentCounters:
@@ -648,7 +699,7 @@ class Agent:
 
     def _publish_status(self, t: float) -> None:
         est = tuple(float(v) for v in self.ekf.position)
-        figures, sd = self.scheduler.figures(), self._position_sd()
+        figures, sd = self.scheduler.figures(), self.position_sd()
         status = m.AgentStatus(
             t, self.id, int(self.stage), figures, self.counters(), est, sd, tuple(self.locks)
         )

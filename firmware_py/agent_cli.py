@@ -8,12 +8,15 @@ import logging
 import threading
 from pathlib import Path
 
+import msgspec
+
 from firmware_py.failsafe import Action
 from firmware_py.search import METHODS, parse_method
+from protocol import params as P
 from protocol.errors import InputError
 from protocol.mavlink import AGENT_URL
 from protocol.mission_key import default_key, load_key
-from protocol.scenario import load_scenario
+from protocol.scenario import Scenario, load_scenario
 from protocol.shutdown import stop_on_signals
 from protocol.transport import zenoh_config
 
@@ -34,6 +37,26 @@ def _method(text: str) -> str:
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return text
+
+
+def read_params(path: Path) -> dict[str, float]:
+    """The values a parameter file holds; none if it does not exist yet."""
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        return {}
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"--params {path}: cannot read it ({exc})") from None
+    return P.parse_file(text, f"--params {path}")
+
+
+def with_params(sc: Scenario, values: dict[str, float], source: str) -> Scenario:
+    """``sc`` with its ``[search]``, ``[control]`` and ``[failsafe]`` set from ``values``."""
+    try:
+        s = P.with_values(P.Settings(sc.search, sc.control, sc.failsafe), values)
+    except P.ParamError as exc:
+        raise InputError(f"{source}: {exc}") from None
+    return msgspec.structs.replace(sc, search=s.search, control=s.control, failsafe=s.failsafe)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -57,6 +80,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
       help="when the sim's ticks stop: surface ends the agent (exit 3), hold waits")  # fmt: skip
     a("--can-log", type=Path, metavar="FILE",
       help="record its CAN frames; python-can format by suffix (.log .asc .blf)")  # fmt: skip
+    a("--params", type=Path, metavar="FILE",
+      help="parameter file: read at start if it exists (over the scenario's settings), "
+           "rewritten on every PARAM_SET (NAME VALUE lines, as MAVProxy's param save)")  # fmt: skip
     zenoh_config.add_arguments(parser)
 
 
@@ -67,6 +93,9 @@ def run(args: argparse.Namespace) -> int:
         sc.robot(args.id)
     except KeyError:
         raise InputError(f"--id {args.id}: no robot has that id in {args.scenario}") from None
+    overrides = read_params(args.params) if args.params else {}
+    if overrides:
+        sc = with_params(sc, overrides, str(args.params))
     key = load_key(args.key) if args.key else default_key()
     cfg_z = zenoh_config.config_from_args(args)
     import can
@@ -116,6 +145,8 @@ def run(args: argparse.Namespace) -> int:
             autostart=args.autostart or args.goto is not None,
             goto=args.goto,
             can_log=can_log,
+            params_file=args.params,
+            param_overrides=overrides,
         )
         opened.callback(agent.close)
         log.info("robot %d up; CAN %s; MAVLink %s", args.id, describe(bus), args.gcs)

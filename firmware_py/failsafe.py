@@ -63,16 +63,23 @@ class Failsafes:
     ) -> Failsafes:
         """The agent's rules (the names are the STATUSTEXT names), timed by the scenario's
         ``[failsafe]`` table."""
-        to = timeouts or FailsafeTimeouts()
         rules = [
-            Rule("gcs_lost", to.gcs_lost_timeout_s, gcs_loss_action),  # heartbeat, once seen
-            Rule("ekf", to.ekf_timeout_s, Action.SURFACE),  # EKF unhealthy
-            Rule("esc", to.esc_timeout_s, Action.SURFACE),  # an ESC fault bit, or no heartbeat
-            Rule("sensor", to.sensor_timeout_s, Action.STOP),  # the IMU silent: no prediction
-            Rule("stall", to.stall_timeout_s, Action.STOP),  # the loop stopped (wall seconds)
-            Rule("sim_lost", to.sim_lost_timeout_s, sim_loss_action),  # no tick (wall seconds)
+            Rule("gcs_lost", 0.0, gcs_loss_action),  # heartbeat, once seen
+            Rule("ekf", 0.0, Action.SURFACE),  # EKF unhealthy
+            Rule("esc", 0.0, Action.SURFACE),  # an ESC fault bit, or no heartbeat
+            Rule("sensor", 0.0, Action.STOP),  # the IMU silent: no prediction
+            Rule("stall", 0.0, Action.STOP),  # the loop stopped (wall seconds)
+            Rule("sim_lost", 0.0, sim_loss_action),  # no tick (wall seconds)
         ]
-        return cls({r.name: r for r in rules})
+        out = cls({r.name: r for r in rules})
+        out.retime(timeouts or FailsafeTimeouts())
+        return out
+
+    def retime(self, to: FailsafeTimeouts) -> None:
+        """Each rule's timeout from ``to`` (``<rule>_timeout_s``), at once: a rule already
+        tripped stays so until its condition is good, as before."""
+        for name, rule in self.rules.items():
+            rule.timeout_s = getattr(to, f"{name}_timeout_s")
 
     def update(self, t: float, last_ok: dict[str, float | None]) -> list[tuple[str, str]]:
         """Feed the named rules their last good time (the others keep their state); returns

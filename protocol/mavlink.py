@@ -33,18 +33,47 @@ AUTOPILOT = mav.MAV_AUTOPILOT_GENERIC
 GCS_URL = "udpin:127.0.0.1:14550"
 AGENT_URL = "udpout:127.0.0.1:14550"
 
-# Default rates of the periodic telemetry each agent sends; STATUSTEXT goes on events.
+# Default rates of the periodic telemetry each agent sends, in agent (sim) time; every one
+# but HEARTBEAT may be changed with SET_MESSAGE_INTERVAL, up to TELEMETRY_FASTEST_HZ (the
+# agent's telemetry task). STATUSTEXT goes on events, GPS_RAW_INT on each USBL fix.
 TELEMETRY_RATES_HZ: dict[str, float] = {
     "HEARTBEAT": 1.0,
     "SYS_STATUS": 1.0,
+    "BATTERY_STATUS": 1.0,
+    "SYSTEM_TIME": 1.0,
     "ATTITUDE": 5.0,
     "LOCAL_POSITION_NED": 5.0,
     "GLOBAL_POSITION_INT": 5.0,
+    "VFR_HUD": 5.0,
     "HOME_POSITION": 0.1,
     "GPS_GLOBAL_ORIGIN": 0.1,
     "NAMED_VALUE_FLOAT": 1.0,  # each name
     "NAMED_VALUE_INT": 1.0,  # each name
 }
+TELEMETRY_FASTEST_HZ = 10.0
+# What REQUEST_MESSAGE may ask for: the telemetry, and the robot's capabilities.
+REQUESTABLE = frozenset(TELEMETRY_RATES_HZ) | {"AUTOPILOT_VERSION"}
+
+# AUTOPILOT_VERSION.capabilities: parameters are C-cast floats (protocol/params.py); the
+# mission is MISSION_INT, read only.
+CAPABILITIES = (
+    mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+    | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+)
+
+
+def message_id(name: str) -> int:
+    """The common dialect's id of message ``name``."""
+    return int(getattr(mav, f"MAVLINK_MSG_ID_{name}"))
+
+
+def message_name(msg_id: int) -> str | None:
+    """The name of common message ``msg_id``, or None if there is none."""
+    cls = mav.mavlink_map.get(int(msg_id))
+    return None if cls is None else str(cls.msgname)
+
 
 # --- HEARTBEAT -------------------------------------------------------------------------
 
@@ -192,7 +221,28 @@ COMMANDS: dict[int, CommandSpec] = {
         "set the cruise speed",
         "param1: speed type, ignored; param2: m/s, -1 no change, -2 default; param3: ignored",
     ),
+    mav.MAV_CMD_DO_SET_MODE: CommandSpec(
+        "choose a stage: IDLE (stop searching, hold), CRUISE (search), RETURN (surface)",
+        "param1: base mode, with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED; param2: the stage",
+    ),
+    mav.MAV_CMD_REQUEST_MESSAGE: CommandSpec(
+        "send one message now (REQUESTABLE)", "param1: message id"
+    ),
+    mav.MAV_CMD_SET_MESSAGE_INTERVAL: CommandSpec(
+        "change a telemetry rate",
+        "param1: message id; param2: µs, -1 off, 0 default, at least 1e6 / TELEMETRY_FASTEST_HZ",
+    ),
+    mav.MAV_CMD_GET_MESSAGE_INTERVAL: CommandSpec(
+        "answer MESSAGE_INTERVAL for a message", "param1: message id"
+    ),
+    mav.MAV_CMD_GET_HOME_POSITION: CommandSpec("send HOME_POSITION now", "none"),
+    mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: CommandSpec(
+        "send AUTOPILOT_VERSION now", "param1: 1"
+    ),
 }
+
+# The stages DO_SET_MODE and SET_MODE may choose; the others follow from the search.
+CHOOSABLE_STAGES = frozenset({Stage.IDLE, Stage.CRUISE, Stage.RETURN})
 
 # Messages a robot answers with COMMAND_ACK even when their signature is missing or bad,
 # so the sender learns it was refused instead of retrying into silence.
@@ -210,6 +260,7 @@ class Refusal(StrEnum):
     BAD_PARAM = "bad param"
     NOT_NOW = "not now"  # valid, but not in this stage or state (e.g. start while disarmed)
     NOT_GCS = "not the ground station"  # signed, but by another system (a robot holds the key)
+    UNKNOWN = "unknown"  # a parameter that does not exist
 
 
 REFUSAL_RESULT: dict[Refusal, int] = {
@@ -219,6 +270,7 @@ REFUSAL_RESULT: dict[Refusal, int] = {
     Refusal.BAD_PARAM: mav.MAV_RESULT_DENIED,
     Refusal.NOT_NOW: mav.MAV_RESULT_TEMPORARILY_REJECTED,
     Refusal.NOT_GCS: mav.MAV_RESULT_DENIED,
+    Refusal.UNKNOWN: mav.MAV_RESULT_DENIED,
 }
 
 # --- STATUSTEXT events -----------------------------------------------------------------
@@ -236,6 +288,8 @@ class Event(StrEnum):
     FAILSAFE = "failsafe"
     FAILSAFE_CLEARED = "failsafe_cleared"
     REFUSED = "refused"
+    PARAM_REFUSED = "param_refused"
+    PARAM_SET = "param_set"
 
 
 EVENT_SEVERITY: dict[Event, int] = {
@@ -246,6 +300,8 @@ EVENT_SEVERITY: dict[Event, int] = {
     Event.FAILSAFE: mav.MAV_SEVERITY_CRITICAL,
     Event.FAILSAFE_CLEARED: mav.MAV_SEVERITY_NOTICE,
     Event.REFUSED: mav.MAV_SEVERITY_WARNING,
+    Event.PARAM_REFUSED: mav.MAV_SEVERITY_WARNING,
+    Event.PARAM_SET: mav.MAV_SEVERITY_INFO,
 }
 
 _NUM = r"-?\d+\.\d"
@@ -257,6 +313,8 @@ _PATTERNS: dict[Event, re.Pattern[str]] = {
     Event.FAILSAFE: re.compile(r"failsafe (?P<name>\S+)"),
     Event.FAILSAFE_CLEARED: re.compile(r"failsafe (?P<name>\S+) cleared"),
     Event.REFUSED: re.compile(r"cmd (?P<command>\d+) refused: (?P<reason>.+)"),
+    Event.PARAM_REFUSED: re.compile(r"param (?P<name>[A-Z0-9_]+) refused: (?P<reason>.+)"),
+    Event.PARAM_SET: re.compile(r"param (?P<name>\w+) = (?P<value>\S+)(?P<later> at start)?"),
 }
 
 
@@ -311,12 +369,28 @@ def refused_text(command: int, reason: Refusal) -> StatusText:
     return _status(Event.REFUSED, f"cmd {command} refused: {reason}")
 
 
+def param_refused_text(name: str, reason: str) -> StatusText:
+    """``param SRCH_STEP_MAX refused: must be >= 6``: a PARAM_SET was refused, and why
+    (a name as a GCS sent it, any byte not a word character shown as ``_``; the reason cut
+    to what the text has room for)."""
+    shown = "".join(c if c.isascii() and (c.isalnum() or c == "_") else "_" for c in name)
+    head = f"param {shown or '_'} refused: "
+    return _status(Event.PARAM_REFUSED, head + reason[: STATUSTEXT_LEN - len(head)])
+
+
+def param_set_text(name: str, value: float, live: bool = True) -> StatusText:
+    """``param CTL_POS_BW = 0.5``: a parameter was set (`` at start``: it takes effect when
+    the agent next starts)."""
+    return _status(Event.PARAM_SET, f"param {name} = {value:.6g}" + ("" if live else " at start"))
+
+
 def parse_status_text(text: str) -> tuple[Event, dict[str, Any]] | None:
     """Turn a robot's STATUSTEXT back into (event, fields); None for any other text.
 
     Fields: STAGE ``stage`` (Stage); NOTICED ``intensity``; ALLIANCE ``members`` (tuple of
     sysids); LOCKED ``position`` (x, y, z); FAILSAFE and FAILSAFE_CLEARED ``name``;
-    REFUSED ``command`` (MAV_CMD id) and ``reason`` (Refusal).
+    REFUSED ``command`` (MAV_CMD id) and ``reason`` (Refusal); PARAM_REFUSED ``name`` and
+    ``reason`` (text); PARAM_SET ``name``, ``value`` and ``live``.
     """
     for event, pattern in _PATTERNS.items():
         m = pattern.fullmatch(text)
@@ -335,6 +409,11 @@ def parse_status_text(text: str) -> tuple[Event, dict[str, Any]] | None:
                     return event, {"position": (float(g["x"]), float(g["y"]), float(g["z"]))}
                 case Event.REFUSED:
                     return event, {"command": int(g["command"]), "reason": Refusal(g["reason"])}
+                case Event.PARAM_REFUSED:
+                    return event, {"name": g["name"], "reason": g["reason"]}
+                case Event.PARAM_SET:
+                    live = g["later"] is None
+                    return event, {"name": g["name"], "value": float(g["value"]), "live": live}
                 case _:
                     return event, {"name": g["name"]}
         except (KeyError, ValueError):

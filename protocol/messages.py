@@ -164,6 +164,7 @@ class MavlinkCounts(_Counts):
     sent: int = 0  # messages sent, every type
     received: dict[str, int] = {}  # frames received, by signature (signed, unsigned, bad, ...)
     commands: dict[str, int] = {}  # commands by outcome: accepted, "refused: <reason>"
+    texts_held: int = 0  # refusal STATUSTEXTs not sent: the same one had just gone
 
 
 class ModemCounts(_Counts):

@@ -76,11 +76,17 @@ class Controller:
         water_density_kg_m3: float = 1025.0,
     ) -> None:
         self.model = model
-        self.gains = g = gains or ControlGains()
         r = model.radius_m
         volume = 4.0 / 3.0 * math.pi * r**3
         self.mass_kg = model.mass_kg + model.added_mass_coefficient * water_density_kg_m3 * volume
         self.drag_k = 0.5 * water_density_kg_m3 * model.drag_coefficient * math.pi * r * r
+        self.retune(gains or ControlGains())
+        self.reset()
+
+    def retune(self, g: ControlGains) -> None:
+        """New gains, at once (a parameter set from the ground station): the loops keep
+        their state, so the force does not jump."""
+        self.gains, model = g, self.model
         self._kv = self.mass_kg * g.velocity_bandwidth_rad_s
         self._ki = self._kv * g.velocity_integral_rad_s
         self._force_max = g.force_fraction * N_JETS * model.thrust_max_n
@@ -88,7 +94,6 @@ class Controller:
         self._kp_yaw = inertia * g.yaw_bandwidth_rad_s**2
         self._kd_yaw = 2.0 * g.yaw_damping_ratio * g.yaw_bandwidth_rad_s * inertia
         self._torque_max = g.yaw_torque_fraction * N_JETS * model.thrust_max_n * JET_RADIUS_M
-        self.reset()
 
     @property
     def mode(self) -> Mode:

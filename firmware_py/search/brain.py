@@ -24,6 +24,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from firmware_py.search.alliance import (
@@ -53,6 +54,7 @@ from firmware_py.search.types import (
     Vec,
 )
 from protocol import acoustic as ac
+from protocol.scenario import SearchParams
 
 DEDUP_S = 2 * ac.WINDOW_S
 LOCK_Z = 1.645  # the lock's confidence: one-sided 95%
@@ -90,6 +92,7 @@ class Brain:
         # a slow modem stretches the timings and paces the frames (schedule.py, outbox.py);
         # with the modem off there is nothing to pace
         plan = config.modem if modem else None
+        self._plan = plan
         self.prm = paced(config.params, plan)
         self.signal = config.signal
         self.rng = np.random.default_rng([config.seed, config.robot_id])
@@ -98,7 +101,6 @@ class Brain:
         self.history = SignalHistory()
         self.notice_radius = self.signal.radius(self.signal.notice)
         self.lock_radius = self.signal.radius(self.signal.lock)
-        self._sensed_radius = self.prm.sensed_fraction * self.notice_radius
         self._last_cell: tuple[int, int, int] | None = None
         self.cruise = cruise_factory(self)
         self._capture_factory = capture_factory
@@ -126,10 +128,29 @@ class Brain:
         # our locks still announced: the LOCKED fields, the count we knew, until when
         self._announcing: dict[Ref, tuple[dict[str, Any], int, float]] = {}
         self._latest: float | None = None
-        self._confirm = self.prm.lock_confirm or max(1, math.ceil(self.signal.fading_db**2))
-        self._recent: deque[tuple[Vec, float]] = deque(maxlen=3 * self._confirm)  # the lock's
+        self._recent: deque[tuple[Vec, float]] = deque()  # the lock's readings
         self._position = np.zeros(3)
         self._now = 0.0
+        self._derive()
+
+    def retune(self, params: SearchParams) -> None:
+        """New ``[search]`` settings, live (a parameter set from the ground station): every
+        part reads them at its next use; a value derived once (the capture's step, the
+        cruise's temperature) changes at its next start. The visited-cell grid keeps its
+        cell: ``memory_cell_m`` takes effect when the brain is next made."""
+        self.prm = paced(msgspec.structs.replace(params, memory_cell_m=self.prm.memory_cell_m),
+                         self._plan)  # fmt: skip
+        self.alliances.prm = self.prm
+        self.cruise.params = self.prm
+        if self.capture is not None:
+            self.capture.params = self.prm
+        self.outbox.rules = rules_for(self.prm)
+        self._derive()
+
+    def _derive(self) -> None:
+        self._sensed_radius = self.prm.sensed_fraction * self.notice_radius
+        self._confirm = self.prm.lock_confirm or max(1, math.ceil(self.signal.fading_db**2))
+        self._recent = deque(self._recent, maxlen=3 * self._confirm)
 
     # ------------------------------------------------------------------ the step
     def step(self, inp: BrainInput) -> BrainOutput:

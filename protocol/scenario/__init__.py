@@ -1,6 +1,6 @@
 """The scenario file (DESIGN.md §6): schema, strict loader, and Eq. 1."""
 
-from protocol.scenario.checks import check_fault
+from protocol.scenario.checks import check_fault, check_settings
 from protocol.scenario.errors import ScenarioError
 from protocol.scenario.loader import load_scenario, parse_scenario
 from protocol.scenario.schema import (
@@ -78,6 +78,7 @@ __all__ = [
     "Target",
     "World",
     "check_fault",
+    "check_settings",
     "intensity",
     "load_scenario",
     "parse_scenario",

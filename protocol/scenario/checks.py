@@ -16,8 +16,11 @@ from protocol.scenario.schema import (
     MODEM_PROFILES,
     SENSOR_NAMES,
     AcousticPartition,
+    ControlGains,
+    FailsafeTimeouts,
     Fault,
     Scenario,
+    SearchParams,
     SensorDropout,
     Vec3,
 )
@@ -30,17 +33,17 @@ LARGEST_FRAME = max(SIZES.values())
 
 def _positive(key: str, value: float) -> None:
     if not value > 0 or math.isinf(value):
-        raise ScenarioError(key, f"must be a positive finite number, got {value}")
+        raise ScenarioError(key, f"must be a positive finite number, got {value}", limit="> 0")
 
 
 def _non_negative(key: str, value: float) -> None:
     if not value >= 0 or math.isinf(value):
-        raise ScenarioError(key, f"must be zero or more and finite, got {value}")
+        raise ScenarioError(key, f"must be zero or more and finite, got {value}", limit=">= 0")
 
 
 def _fraction(key: str, value: float) -> None:
     if not 0.0 <= value <= 1.0:
-        raise ScenarioError(key, f"must be between 0 and 1, got {value}")
+        raise ScenarioError(key, f"must be between 0 and 1, got {value}", limit="0..1")
 
 
 def _finite(key: str, values: Iterable[float]) -> None:
@@ -64,7 +67,7 @@ def check(sc: Scenario) -> None:
     _check_models(sc)
     _check_placements(sc)
     _check_faults(sc)
-    _check_settings(sc)
+    check_settings(sc.search, sc.control, sc.failsafe)
 
 
 def _check_world(sc: Scenario) -> None:
@@ -284,33 +287,35 @@ _CONTROL_FRACTIONS = ("force_fraction", "yaw_torque_fraction")
 _CONTROL_NON_NEGATIVE = ("integral_limit_n", "force_filter_s", "heading_hold_radius_m")
 
 
-def _check_settings(sc: Scenario) -> None:
+def check_settings(s: SearchParams, c: ControlGains, fs: FailsafeTimeouts) -> None:
     """[search], [control] and [failsafe]: counts whole and large enough, the rest positive
-    (or a fraction, where the key is one), and the pairs in order."""
-    s = sc.search
+    (or a fraction, where the key is one), and the pairs in order. Also the check of every
+    parameter a ground station sets (protocol/params.py)."""
     for name in s.__struct_fields__:
         key, value = f"search.{name}", getattr(s, name)
         if value is None or isinstance(value, bool):
             continue  # unset (the method's own) or a switch
         if name in _SEARCH_COUNTS:
             if value < _SEARCH_COUNTS[name]:
-                raise ScenarioError(key, f"must be at least {_SEARCH_COUNTS[name]}, got {value}")
+                least = _SEARCH_COUNTS[name]
+                raise ScenarioError(key, f"must be at least {least}, got {value}",
+                                    limit=f">= {least}")  # fmt: skip
         elif name in _SEARCH_FRACTIONS:
             _positive(key, value)
             _fraction(key, value)
         else:
             _positive(key, value)
     if s.step_max_m < s.step_min_m:
-        raise ScenarioError(
-            "search.step_max_m", f"must be at least search.step_min_m ({s.step_min_m})"
-        )
+        raise ScenarioError("search.step_max_m",
+                            f"must be at least search.step_min_m ({s.step_min_m})",
+                            limit=f">= {s.step_min_m:g}")  # fmt: skip
     if s.abc_step_m < s.abc_step_min_m:
-        raise ScenarioError(
-            "search.abc_step_m", f"must be at least search.abc_step_min_m ({s.abc_step_min_m})"
-        )
+        raise ScenarioError("search.abc_step_m",
+                            f"must be at least search.abc_step_min_m ({s.abc_step_min_m})",
+                            limit=f">= {s.abc_step_min_m:g}")  # fmt: skip
     if s.t0 < s.t_min:
-        raise ScenarioError("search.t0", f"must be at least search.t_min ({s.t_min})")
-    c = sc.control
+        raise ScenarioError("search.t0", f"must be at least search.t_min ({s.t_min})",
+                            limit=f">= {s.t_min:g}")  # fmt: skip
     for name in c.__struct_fields__:
         key, value = f"control.{name}", getattr(c, name)
         if name in _CONTROL_NON_NEGATIVE:
@@ -320,6 +325,7 @@ def _check_settings(sc: Scenario) -> None:
             if name in _CONTROL_FRACTIONS:
                 _fraction(key, value)
     if c.turn_hysteresis_rad >= math.pi:
-        raise ScenarioError("control.turn_hysteresis_rad", "must be less than pi")
-    for name in sc.failsafe.__struct_fields__:
-        _positive(f"failsafe.{name}", getattr(sc.failsafe, name))
+        raise ScenarioError("control.turn_hysteresis_rad", "must be less than pi",
+                            limit="< 3.14159")  # fmt: skip
+    for name in fs.__struct_fields__:
+        _positive(f"failsafe.{name}", getattr(fs, name))

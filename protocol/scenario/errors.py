@@ -6,12 +6,15 @@ from protocol.errors import InputError
 
 
 class ScenarioError(InputError):
-    """A scenario problem: ``key`` is the dotted path of the offending key ('' for the file)."""
+    """A scenario problem: ``key`` is the dotted path of the offending key ('' for the file).
+    ``limit``, where a range was broken, says the range in a few characters (``> 0``,
+    ``0..1``, ``>= 6.0``): what a parameter refusal's STATUSTEXT has room for."""
 
-    def __init__(self, key: str, problem: str, source: str = "") -> None:
+    def __init__(self, key: str, problem: str, source: str = "", *, limit: str = "") -> None:
         self.key = key
         self.problem = problem
         self.source = source
+        self.limit = limit
         super().__init__(self.line())
 
     def line(self) -> str:
@@ -21,4 +24,4 @@ class ScenarioError(InputError):
 
     def located(self, source: str) -> ScenarioError:
         """The same error, attributed to a file."""
-        return ScenarioError(self.key, self.problem, source)
+        return ScenarioError(self.key, self.problem, source, limit=self.limit)

@@ -40,7 +40,6 @@ from protocol.errors import InputError
 from protocol.mavlink import (
     COMMAND_MESSAGES,
     COMMANDS,
-    GCS_COMPID,
     GCS_SYSID,
     ROBOT_COMPID,
     Refusal,
@@ -305,28 +304,41 @@ def send_command(
     link.mav.command_long_send(target_sysid, target_compid, command, confirmation, *p)
 
 
-def send_ack(link: Link, command: mavcommon.MAVLink_message, result: int) -> None:
-    """Answer a received COMMAND_LONG/COMMAND_INT with COMMAND_ACK ``result`` to its sender."""
+def send_ack(
+    link: Link, command: mavcommon.MAVLink_message, result: int, command_id: int | None = None
+) -> None:
+    """Answer a received COMMAND_LONG/COMMAND_INT with COMMAND_ACK ``result`` to its sender
+    (``command_id``: for another message, the id to acknowledge, as SET_MODE's 11)."""
     link.mav.command_ack_send(
-        command.command,
+        command.command if command_id is None else command_id,
         result,
         target_system=command.get_srcSystem(),
         target_component=command.get_srcComponent(),
     )
 
 
-def check_command(frame: Frame) -> Refusal | None:
-    """Why a robot must refuse this command frame, or None if it may act on it.
-
-    Checks the signature and the command set only; the parameters and whether the command
-    makes sense in the current stage are the agent's to check.
-    """
+def check_sender(frame: Frame) -> Refusal | None:
+    """Why a robot must not let this frame change anything, or None if the ground station
+    signed it: good signature, and the ground station's system id. Any component of it:
+    the station's own, or a GCS forwarded through it (MAVProxy is 255/230, QGC 255/190)."""
     if frame.signature is Signature.UNSIGNED:
         return Refusal.UNSIGNED
     if frame.signature is not Signature.SIGNED:
         return Refusal.BAD_SIGNATURE  # includes UNCHECKED: a keyless link trusts no command
-    if (frame.msg.get_srcSystem(), frame.msg.get_srcComponent()) != (GCS_SYSID, GCS_COMPID):
+    if frame.msg.get_srcSystem() != GCS_SYSID:
         return Refusal.NOT_GCS  # every robot holds the key: a robot must not command another
+    return None
+
+
+def check_command(frame: Frame) -> Refusal | None:
+    """Why a robot must refuse this command frame, or None if it may act on it.
+
+    Checks the sender (``check_sender``) and the command set only; the parameters and
+    whether the command makes sense in the current stage are the agent's to check.
+    """
+    refusal = check_sender(frame)
+    if refusal is not None:
+        return refusal
     if frame.msg.get_type() != "COMMAND_LONG" or frame.msg.command not in COMMANDS:
         return Refusal.UNSUPPORTED
     return None

@@ -73,7 +73,7 @@ class Mission:
         self.path, self.sc, self.out = scenario_path, sc, out
         self.method = method
         self.lockstep, self.speedup = lockstep, speedup
-        for sub in ("logs", "can"):
+        for sub in ("logs", "can", "params"):
             (out / sub).mkdir(parents=True, exist_ok=True)
         if key_path is None:
             key_path = out / "mission.key"
@@ -107,6 +107,8 @@ class Mission:
                     "--connect", self.endpoint, "--key", str(self.key_path), "--autostart",
                     "--method", self.method,
                     "--gcs", f"udpout:127.0.0.1:{self.mav_port}",
+                    # what the ground station sets lives on through a restart, as on a robot
+                    "--params", str(self.out / "params" / f"robot{rid}.parm"),
                     "--can-log", str(self.out / "can" / f"robot{rid}{suffix}.log"))  # fmt: skip
         self.robots[rid].exit_codes.append(None)
 

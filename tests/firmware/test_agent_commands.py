@@ -5,75 +5,21 @@ STATUSTEXT, and none of them acted on."""
 
 from __future__ import annotations
 
-import socket
-import time
-
-import can
 import pytest
-import zenoh
-from helpers import SCENARIOS, free_port
+from linked_agent import LinkedAgent
 
-from firmware_py.agent import Agent
-from firmware_py.config import from_scenario
-from firmware_py.drivers.mavlink_io import MavlinkIO
 from protocol import mavlink as mp
 from protocol.acoustic import Stage
-from protocol.mission_key import default_key
-from protocol.scenario import load_scenario
-from protocol.transport.mavlink_link import open_link, send_command
-from protocol.transport.zenoh_config import make_config
 
-KEY = default_key()
+KEY = LinkedAgent.KEY
 mav = mp.mav
 ARM, START = mav.MAV_CMD_COMPONENT_ARM_DISARM, mav.MAV_CMD_MISSION_START
 SPEED, RTL = mav.MAV_CMD_DO_CHANGE_SPEED, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH
 
 
-class Robot:
-    """An agent with its MAVLink link, and the ground station's end of it."""
-
-    def __init__(self) -> None:
-        port = free_port(socket.SOCK_DGRAM)
-        self.gcs = open_link(f"udpin:127.0.0.1:{port}", mp.GCS_SYSID, mp.GCS_COMPID, KEY,
-                             accept_unsigned=True)  # fmt: skip
-        self.session = zenoh.open(make_config(connect=[], listen=[]))
-        self.bus = can.Bus(interface="virtual", channel=f"commands-{port}")
-        self.mav = MavlinkIO(f"udpout:127.0.0.1:{port}", 1, KEY)
-        cfg = from_scenario(load_scenario(SCENARIOS / "paper.toml"), 1, KEY)
-        self.agent = Agent(cfg, self.session, self.bus, self.mav)
-        self.mav.heartbeat(Stage.IDLE, False)  # the station learns where the robot is
-        assert self.gcs.recv(5.0) is not None
-
-    def command(self, command: int, *params: float) -> tuple[int, list[str]]:
-        """Send it, let the agent's telemetry task poll, and return the ACK's result and
-        the texts that came with it (a refusal's at once, a stage's on the next run)."""
-        send_command(self.gcs, 1, command, *params)
-        result, texts, deadline = None, [], time.monotonic() + 5.0
-        while result is None and time.monotonic() < deadline:
-            self.agent._telemetry(0.0)
-            while (f := self.gcs.recv(0.02)) is not None:
-                if f.msg.get_type() == "COMMAND_ACK" and f.msg.command == command:
-                    result = f.msg.result
-                elif f.msg.get_type() == "STATUSTEXT":
-                    texts.append(f.msg.text)
-        assert result is not None, f"no COMMAND_ACK for {command}"
-        self.agent._telemetry(0.0)
-        while (f := self.gcs.recv(0.1)) is not None:
-            if f.msg.get_type() == "STATUSTEXT":
-                texts.append(f.msg.text)
-        return result, texts
-
-    def close(self) -> None:
-        self.agent.close()
-        self.mav.close()
-        self.gcs.close()
-        self.bus.shutdown()
-        self.session.close()
-
-
 @pytest.fixture
 def robot():
-    r = Robot()
+    r = LinkedAgent()
     yield r
     r.close()
 

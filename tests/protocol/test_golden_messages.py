@@ -106,7 +106,7 @@ GOLDEN = [
         # counters: AgentCounters, an array of 9, each block an array with every field
         + b"\x99"
         + b"\x96\x03\x00\x00\x00\x00\x80"  # can: sent 3, ..., bad {}
-        + b"\x93\x00\x80\x80"  # mavlink: sent, received {}, commands {}
+        + b"\x94\x00\x80\x80\x00"  # mavlink: sent, received {}, commands {}, texts_held
         + b"\x97\x00\x00\x00\x00\x00\x00\x81\xa4auth\x02"  # modem: ..., rejects
         + b"\x80"  # mesh_rejected
         + b"\x92\x80\x00"  # ekf: rejected {}, late_dropped

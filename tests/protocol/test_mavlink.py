@@ -409,12 +409,18 @@ def test_command_set_and_results():
         mav.MAV_CMD_MISSION_START,
         mav.MAV_CMD_NAV_RETURN_TO_LAUNCH,
         mav.MAV_CMD_DO_CHANGE_SPEED,
+        mav.MAV_CMD_DO_SET_MODE,
+        mav.MAV_CMD_REQUEST_MESSAGE,
+        mav.MAV_CMD_SET_MESSAGE_INTERVAL,
+        mav.MAV_CMD_GET_MESSAGE_INTERVAL,
+        mav.MAV_CMD_GET_HOME_POSITION,
+        mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
     }
     assert set(REFUSAL_RESULT) == set(Refusal)
     assert REFUSAL_RESULT[Refusal.UNSUPPORTED] == mav.MAV_RESULT_UNSUPPORTED
     assert REFUSAL_RESULT[Refusal.NOT_NOW] == mav.MAV_RESULT_TEMPORARILY_REJECTED
     unknown = mav.MAVLink_command_long_message(
-        1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 0, 0, 0, 0, 0, 0, 0
+        1, 1, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 0
     )
     unknown._header = mav.MAVLink_header(unknown.id, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
     assert check_command(Frame(unknown, Signature.SIGNED)) is Refusal.UNSUPPORTED
