@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "study": ("sim_bridge.study.cli", "compare search methods in fast time over many runs"),
     "mission": ("sim_bridge.mission.cli", "run every process of a mission and write its report"),
     "gcs": ("groundstation.cli", "the ground station: watch and command the swarm over MAVLink"),
+    "key": ("asr_swarm.key", "make a mission key from a passphrase (MAVProxy can sign with it)"),
 }
 
 

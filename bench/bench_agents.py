@@ -41,8 +41,7 @@ def main(argv: list[str] | None = None) -> None:
           "| CPU per run, mean (ms) | max (ms) |")  # fmt: skip
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for task in (
-        "fast", "modem_rx", "stage", "modem_tx", "heartbeat", "telemetry_pose", "telemetry",
-        "failsafe", "status",
+        "fast", "modem_rx", "stage", "modem_tx", "heartbeat", "telemetry", "failsafe", "status",
     ):  # fmt: skip
         f = [s.loops[task] for s in last.values() if task in s.loops]
         if not f:

@@ -68,7 +68,7 @@ from firmware_py.estimation.health import EkfHealth
 from firmware_py.failsafe import Action, Failsafes
 from firmware_py.scheduler import Scheduler, Task
 from firmware_py.search import BrainConfig, BrainInput, EventKind, TargetFlag, make_brain
-from firmware_py.services import MissionService, ParamService, timesync_handler
+from firmware_py.services import MissionService, ParamService, ftp_handler, timesync_handler
 from firmware_py.telemetry import Telemetry
 from protocol import mavlink as mp
 from protocol import messages as m
@@ -228,6 +228,7 @@ class Agent:
             mission = MissionService(mav, [] if goto is None else [goto], cfg.origin_deg)
             self._services = {**self.params.handlers, **mission.handlers,
                               "TIMESYNC": timesync_handler(mav, lambda: self.clock.t),
+                              "FILE_TRANSFER_PROTOCOL": ftp_handler(mav),
                               "SET_MODE": self._on_set_mode}  # fmt: skip
 
     # ------------------------------------------------------------------ the loop

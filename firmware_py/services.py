@@ -1,5 +1,7 @@
 """The MAVLink services a ground station asks a robot for, as ArduSub answers them: the
-parameters (PARAM_*), the mission (MISSION_*, read only) and time (TIMESYNC).
+parameters (PARAM_*), the mission (MISSION_*, read only), time (TIMESYNC) and MAVLink FTP
+(no files: every request is refused, so that MAVProxy's ``param fetch``, which asks for
+``@PARAM/param.pck`` first, falls back to PARAM_REQUEST_LIST at once, not after a timeout).
 
 Reading needs a frame signed with the mission key (the link drops the rest); changing
 anything (PARAM_SET, a mission upload) needs the ground station's system id as commands
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import os
+import struct
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -168,5 +171,36 @@ def timesync_handler(io: MavlinkIO, now_s: Callable[[], float]) -> Service:
     def handle(frame: Frame) -> None:
         if frame.msg.tc1 == 0:
             io.send("TIMESYNC", int(now_s() * 1e9), frame.msg.ts1)
+
+    return handle
+
+
+# MAVLink FTP (FILE_TRANSFER_PROTOCOL): the payload's header, and the codes used here
+# seq, session, opcode, size, req_opcode, burst_complete, padding, offset
+FTP_HEADER = struct.Struct("<HBBBBBBI")
+FTP_PAYLOAD = 251
+FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS = 1, 2
+FTP_ACK, FTP_NAK = 128, 129
+FTP_ERR_FILE_NOT_FOUND = 10
+
+
+def ftp_handler(io: MavlinkIO) -> Service:
+    """MAVLink FTP with no files: ending sessions is acknowledged, all else refused with
+    FileNotFound (a GCS asking for the parameter file then uses the PARAM protocol)."""
+
+    def handle(frame: Frame) -> None:
+        msg = frame.msg
+        payload = bytes(msg.payload)
+        if len(payload) < FTP_HEADER.size:
+            return
+        seq, session, opcode, *_ = FTP_HEADER.unpack_from(payload)
+        if opcode >= FTP_ACK:
+            return  # a reply: not for us
+        done = opcode in (FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS)
+        reply = FTP_HEADER.pack((seq + 1) % 65536, session, FTP_ACK if done else FTP_NAK,
+                                0 if done else 1, opcode, 0, 0, 0)  # fmt: skip
+        reply += b"" if done else bytes([FTP_ERR_FILE_NOT_FOUND])
+        io.send("FILE_TRANSFER_PROTOCOL", 0, msg.get_srcSystem(), msg.get_srcComponent(),
+                list(reply.ljust(FTP_PAYLOAD, b"\0")))  # fmt: skip
 
     return handle

@@ -137,7 +137,9 @@ class Telemetry:
 
     def _sys_status(self, t: float) -> None:
         a = self.agent
-        healthy = mp.SENSORS_ALL
+        # every bit healthy but the failed units', those of units not present too: GCSs
+        # read a health bit alone (MAVProxy said "fence breach" for a fence that is none)
+        healthy = mp.HEALTH_ALL
         if a.health.reason is not None:
             healthy &= ~mp.SENSOR_EKF
         if a.esc_faults:

@@ -125,8 +125,8 @@ def is_armed(heartbeat: mav.MAVLink_heartbeat_message) -> bool:
 
 
 # --- SYS_STATUS ------------------------------------------------------------------------
-# onboard_control_sensors_present and _enabled carry SENSORS_ALL; _health clears the bits
-# of a failed unit.
+# onboard_control_sensors_present and _enabled carry SENSORS_ALL; _health is HEALTH_ALL
+# with the bits of a failed unit cleared.
 
 SENSOR_IMU = mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
 SENSOR_DEPTH = mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
@@ -148,6 +148,7 @@ SENSOR_NAMES: dict[int, str] = {
 SENSORS_ALL = (
     SENSOR_IMU | SENSOR_DEPTH | SENSOR_POSITION_FIX | SENSOR_MODEM | SENSOR_THRUSTERS | SENSOR_EKF
 )
+HEALTH_ALL = 0xFFFFFFFF  # _health of a robot with nothing failed: absent units too
 
 
 def failed_sensors(sys_status: mav.MAVLink_sys_status_message) -> list[str]:

@@ -8,6 +8,7 @@ or typed by hand.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import secrets
 from pathlib import Path
@@ -50,10 +51,44 @@ def load_key(path: str | os.PathLike[str]) -> bytes:
 def write_key(path: str | os.PathLike[str], key: bytes | None = None) -> bytes:
     """Write ``key`` (or a fresh random one) as hex to ``path``, readable by the owner only."""
     key = secrets.token_bytes(KEY_BYTES) if key is None else parse_key(key)
-    p = Path(path)
-    p.write_text(key.hex() + "\n")
-    p.chmod(0o600)
+    _write_private(Path(path), key.hex() + "\n")
     return key
+
+
+def _write_private(p: Path, text: str) -> None:
+    # made 0600 from the start: no moment where another user could read the secret
+    fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    p.chmod(0o600)  # an existing file keeps its mode through O_TRUNC
+
+
+def key_from_passphrase(passphrase: str) -> bytes:
+    """The key MAVProxy makes of ``signing key <passphrase>``: SHA-256 of its ASCII bytes.
+    One word (MAVProxy splits its command line on spaces), printable ASCII."""
+    if (
+        not passphrase
+        or not passphrase.isascii()
+        or not passphrase.isprintable()
+        or any(c.isspace() for c in passphrase)
+    ):
+        raise KeyFileError("a passphrase is one word of printable ASCII (MAVProxy's rule)")
+    return hashlib.sha256(passphrase.encode("ascii")).digest()
+
+
+def write_passphrase_key(path: str | os.PathLike[str], passphrase: str | None = None) -> str:
+    """Write a mission key made from ``passphrase`` (or a fresh random one) to ``path``,
+    and the passphrase beside it (``<path>.passphrase``), both readable by the owner only;
+    return the passphrase. A MAVProxy user signs with ``signing key <passphrase>``."""
+    passphrase = secrets.token_urlsafe(24) if passphrase is None else passphrase
+    write_key(path, key_from_passphrase(passphrase))
+    _write_private(passphrase_path(path), passphrase + "\n")
+    return passphrase
+
+
+def passphrase_path(key_path: str | os.PathLike[str]) -> Path:
+    """Where ``write_passphrase_key`` puts the passphrase of the key at ``key_path``."""
+    return Path(f"{os.fspath(key_path)}.passphrase")
 
 
 def default_key() -> bytes:

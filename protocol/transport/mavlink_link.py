@@ -124,11 +124,16 @@ class Link:
     """
 
     def __init__(
-        self, conn: mavutil.mavfile, keyed: bool, accept_unsigned: bool | Collection[str]
+        self,
+        conn: mavutil.mavfile,
+        keyed: bool,
+        accept_unsigned: bool | Collection[str],
+        router: bool = False,
     ) -> None:
         self.conn = conn
         self.keyed = keyed
         self._accept_unsigned = accept_unsigned
+        self.router = router  # returns frames for any target: it passes them on
         self.signature_counts: defaultdict[int, Counter[Signature]] = defaultdict(Counter)
         self._per_datagram = isinstance(conn, mavutil.mavudp)
         self._decoded: deque[mavcommon.MAVLink_message] = deque()  # from the last datagram
@@ -189,7 +194,8 @@ class Link:
         # Robots share the ground station's UDP port, so each hears the commands for all.
         target = getattr(msg, "target_system", 0)
         component = getattr(msg, "target_component", 0)
-        if target not in (0, self.sysid) or component not in (0, self.compid):
+        mine = target in (0, self.sysid) and component in (0, self.compid)
+        if not (mine or self.router):
             return False
         kind = msg.get_type()
         if signature is Signature.SIGNED or kind in COMMAND_MESSAGES:
@@ -255,6 +261,7 @@ def open_link(
     sign_outgoing: bool = True,
     accept_unsigned: bool | Collection[str] = False,
     link_id: int = 0,
+    router: bool = False,
 ) -> Link:
     """Open a MAVLink 2 common-dialect connection (any mavutil URL) as ``sysid``/``compid``.
 
@@ -263,7 +270,8 @@ def open_link(
     checks. ``accept_unsigned``: which frames without a good signature ``recv`` returns
     (marked): True for all, False for none, or a collection of message type names;
     commands always come through. ``link_id`` names this sender's signing stream: two
-    processes sending as the same sysid and compid need different ids.
+    processes sending as the same sysid and compid need different ids. ``router``: return
+    frames addressed to anyone (the ground station passes them on), not only to us.
     """
     if not (1 <= sysid <= 255 and 0 <= compid <= 255 and 0 <= link_id <= 255):
         raise ValueError(f"bad sysid {sysid}, compid {compid} or link_id {link_id}")
@@ -286,7 +294,7 @@ def open_link(
             initial_timestamp=signing_timestamp(),
             link_id=link_id,
         )
-    return Link(conn, key is not None, accept_unsigned)
+    return Link(conn, key is not None, accept_unsigned, router)
 
 
 def send_command(

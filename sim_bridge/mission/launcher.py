@@ -27,7 +27,7 @@ import zenoh
 
 from protocol import messages as m
 from protocol import topics as T
-from protocol.mission_key import load_key, write_key
+from protocol.mission_key import load_key, write_passphrase_key
 from protocol.scenario import LAUNCHER_FAULTS, Scenario
 from protocol.transport.zenoh_config import make_config, open_session
 from sim_bridge.mission.faults import Action, Injector, schedule
@@ -77,7 +77,8 @@ class Mission:
             (out / sub).mkdir(parents=True, exist_ok=True)
         if key_path is None:
             key_path = out / "mission.key"
-            write_key(key_path)  # a fresh secret per mission
+            # a fresh secret per mission, made from a passphrase a MAVProxy user can type
+            write_passphrase_key(key_path)
         self.key_path = key_path
         self.watch = Watch(sc, load_key(key_path))
         self.procs: dict[str, subprocess.Popen] = {}

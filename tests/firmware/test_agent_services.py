@@ -339,3 +339,18 @@ def test_a_bad_parameter_file_is_one_line_naming_the_line(tmp_path):
         with_params(load_scenario(SCENARIOS / "paper.toml"),
                     read_params(f), str(f))  # fmt: skip
     assert read_params(tmp_path / "missing.parm") == {}
+
+
+def test_ftp_has_no_files_so_a_param_file_request_is_refused_at_once(robot):
+    from firmware_py.services import FTP_HEADER, FTP_NAK
+
+    open_ro = FTP_HEADER.pack(7, 3, 4, 12, 0, 0, 0, 0) + b"@PARAM/param.pck"  # OpenFileRO
+    got = robot.exchange(
+        lambda: robot.gcs.mav.file_transfer_protocol_send(0, 1, 1, list(open_ro.ljust(251, b"\0"))),
+        of_type("FILE_TRANSFER_PROTOCOL"),
+    )
+    reply = next(m for m in got if m.get_type() == "FILE_TRANSFER_PROTOCOL")
+    seq, session, opcode, size, req_opcode, *_ = FTP_HEADER.unpack_from(bytes(reply.payload))
+    assert (seq, session, opcode, size, req_opcode) == (8, 3, FTP_NAK, 1, 4)
+    assert bytes(reply.payload)[FTP_HEADER.size] == 10  # FileNotFound
+    assert (reply.target_system, reply.target_component) == (mp.GCS_SYSID, mp.GCS_COMPID)

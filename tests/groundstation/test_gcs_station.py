@@ -48,3 +48,65 @@ def test_a_robot_hears_the_station_as_soon_as_it_appears(tmp_path, monkeypatch):
         runner.join(5)
         station.close()
         robot.close()
+
+
+def test_forwarding_is_two_way_signed_only_and_the_tlog_has_both_directions(tmp_path):
+    """A GCS on an --out sees the robot's frames; its signed command reaches the robot and
+    the robot's ACK comes back to it; its unsigned PARAM_REQUEST_LIST stays at the station
+    with a text to say so; the tlog holds the robot's frames, the station's own heartbeat
+    and the forwarded command."""
+    from pymavlink import mavutil
+
+    from protocol import mavlink as mp
+    from protocol.transport.mavlink_link import open_link, send_command
+
+    key = write_key(tmp_path / "mission.key")
+    port, fwd = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
+    third = open_link(f"udpin:127.0.0.1:{fwd}", mp.GCS_SYSID, 230, key, accept_unsigned=True,
+                      router=True)  # fmt: skip
+    station = Station(f"udpin:127.0.0.1:{port}", key, [f"udpout:127.0.0.1:{fwd}"],
+                      tmp_path / "run.tlog")  # fmt: skip
+    runner = threading.Thread(target=station.run, args=(lambda ev: None,), daemon=True)
+    runner.start()
+    robot = MavlinkIO(f"udpout:127.0.0.1:{port}", 1, key)
+    commands: list[int] = []
+
+    def handle(msg):
+        commands.append(msg.command)
+
+    def until(pred, timeout=5.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            robot.heartbeat(Stage.IDLE, armed=False)
+            robot.poll(handle)
+            while (f := third.recv(0.02)) is not None:
+                got.append(f)
+            if pred():
+                return True
+        return False
+
+    got: list = []
+    try:
+        assert until(lambda: any(f.msg.get_type() == "HEARTBEAT" for f in got))
+        send_command(third, 1, mp.mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert until(lambda: any(f.msg.get_type() == "COMMAND_ACK" for f in got))
+        assert commands == [mp.mav.MAV_CMD_COMPONENT_ARM_DISARM]
+        ack = next(f.msg for f in got if f.msg.get_type() == "COMMAND_ACK")
+        assert (ack.get_srcSystem(), ack.target_component) == (1, 230)  # the robot's answer
+        third.conn.mav.signing.sign_outgoing = False
+        third.mav.param_request_list_send(1, 1)
+        assert until(lambda: any(f.msg.get_type() == "STATUSTEXT" for f in got))
+        text = next(f.msg.text for f in got if f.msg.get_type() == "STATUSTEXT")
+        assert text == station_module.REFUSED_TEXT
+        assert station.forwarded["refused: unsigned"] == 1
+    finally:
+        station.stop.set()
+        runner.join(5)
+        station.close()
+        robot.close()
+        third.close()
+    log = mavutil.mavlink_connection(str(tmp_path / "run.tlog"))
+    seen = set()
+    while (msg := log.recv_msg()) is not None:
+        seen.add((msg.get_srcSystem(), msg.get_type()))
+    assert {(1, "HEARTBEAT"), (1, "COMMAND_ACK"), (255, "HEARTBEAT"), (255, "COMMAND_LONG")} <= seen

@@ -51,3 +51,11 @@ def test_a_pair_is_checked_together():
 def test_the_file_reads_back_what_it_wrote(vals):
     vals = {n: round(v) if P.BY_NAME[n].type != 9 else v for n, v in vals.items()}
     assert P.parse_file(P.format_file(vals)) == pytest.approx(vals)
+
+
+def test_the_wire_formats_page_names_every_parameter():
+    from helpers import ROOT
+
+    page = (ROOT / "protocol" / "README.md").read_text()
+    for p in P.PARAMS:
+        assert f"`{p.field}` `{p.name}`" in page, p.name

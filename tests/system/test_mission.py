@@ -57,8 +57,8 @@ def test_mission_runs_every_process_and_reports_the_lock(twice):
     assert target["locked"] and target["locked_by"] == 1
     assert 0 < target["locked_at_s"] <= report["sim_time_s"]
     robot = report["robots"]["1"]
-    tasks = ["fast", "modem_rx", "stage", "modem_tx", "heartbeat", "telemetry_pose",
-             "telemetry", "failsafe", "status"]  # fmt: skip
+    tasks = ["fast", "modem_rx", "stage", "modem_tx", "heartbeat", "telemetry", "failsafe",
+             "status"]  # fmt: skip
     assert list(robot["loops"]) == tasks  # the agent's table, in its order
     # the brain's frames left on the tick it made them: none were still waiting at the end
     c = robot["counters"]
