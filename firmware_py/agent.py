@@ -85,6 +85,7 @@ from protocol.thrusters import (
     FcHeartbeat,
     FcState,
 )
+from protocol.transport.can_bus import log_channel
 from protocol.transport.mavlink_link import check_sender
 
 log = logging.getLogger("asr.agent")
@@ -122,7 +123,9 @@ class Agent:
         param_overrides: dict[str, float] | None = None,
     ) -> None:
         self.cfg, self.bus, self.mav = cfg, bus, mav
-        self.can_log = can_log  # every frame this robot sends and takes, stamped in agent time
+        # every frame this robot sends and takes, on one channel, stamped clock.unix(t)
+        self.can_log = can_log
+        self.can_channel = log_channel(bus, cfg.robot_id)
         self.id = cfg.robot_id
         self.mesh = Mesh(session, self.id)
         s = cfg.sensors
@@ -310,7 +313,7 @@ class Agent:
     def _can_in(self, t: float) -> None:
         while (frame := self.bus.recv(timeout=0.0)) is not None:
             if self.can_log is not None:
-                frame.timestamp = t
+                frame.timestamp, frame.channel = self.clock.unix(t), self.can_channel
                 with self._can_lock:  # the watchdog may be logging what it sends
                     self.can_log(frame)
             try:
@@ -364,7 +367,8 @@ class Agent:
             return
         self.can.sent += 1
         if self.can_log is not None:
-            frame.timestamp, frame.is_rx = self.clock.t, False
+            frame.timestamp, frame.is_rx = self.clock.unix(self.clock.t), False
+            frame.channel = self.can_channel
             self.can_log(frame)
 
     def _send_setpoints(self, jets: JetCommand, enable: bool) -> None:

@@ -9,8 +9,8 @@ forged ``Clock(tick = 2**62)`` used to stop every agent's loop for as long as it
 The sim stamps tick n at ``n * dt`` with a fixed ``dt`` and mode, sends every tick in
 order, and repeats only the last; so a tick is refused when its time is not its number
 times its step, goes back, jumps more than a sim second ahead, or changes the step, the
-mode or the mission's epoch. The first tick taken cannot be judged so: that one only the
-mesh's authentication can vouch for.
+mode, the mission's epoch or its start time. The first tick taken cannot be judged so:
+that one only the mesh's authentication can vouch for.
 """
 
 from __future__ import annotations
@@ -38,7 +38,12 @@ class TickClock:
     lockstep: bool = False
     mode: str = ""
     epoch: int = 0
+    start_unix: float = 0.0
     _wall: float = 0.0
+
+    def unix(self, t: float) -> float:
+        """Sim time ``t`` as the CAN logs stamp it: the Unix time of tick 0, plus ``t``."""
+        return self.start_unix + t
 
     @property
     def started(self) -> bool:
@@ -52,6 +57,7 @@ class TickClock:
             return False
         self.tick, self.t, self.dt, self.speedup = msg.tick, msg.t, msg.dt, msg.speedup
         self.mode, self.lockstep, self.epoch = msg.mode, msg.mode == "lockstep", msg.epoch
+        self.start_unix = msg.start_unix
         self._wall = wall
         return True
 
@@ -69,8 +75,9 @@ class TickClock:
             raise ClockError(
                 f"step or mode changed ({msg.dt} s {msg.mode}, was {self.dt} s {self.mode})"
             )
-        if msg.epoch != self.epoch:
-            raise ClockError(f"epoch changed ({msg.epoch}, was {self.epoch}): another mission")
+        if msg.epoch != self.epoch or msg.start_unix != self.start_unix:
+            raise ClockError(f"epoch or start changed ({msg.epoch}, {msg.start_unix}; was "
+                             f"{self.epoch}, {self.start_unix}): another mission")  # fmt: skip
         if msg.tick < self.tick:
             raise ClockError(f"tick {msg.tick} goes back (the last was {self.tick})")
         if (msg.tick - self.tick) * self.dt > MAX_JUMP_S + 1e-9:

@@ -75,6 +75,9 @@ class Clock(_Msg):
     mode: str  # "realtime", "speedup" or "lockstep"
     speedup: float
     epoch: int = 0  # the mission's, drawn by the sim at its start: binds the acoustic frames
+    # Unix time (s) of the sim's tick 0: sim time t is Unix time start_unix + t in the CAN
+    # logs (0: a sim before this field, and the logs then carry sim time alone)
+    start_unix: float = 0.0
 
 
 class ClockAck(_Msg):

@@ -65,6 +65,14 @@ def _bus(robot_id: int, **cfg: Any) -> can.BusABC:
         raise CanBusError(f"CAN bus of robot {robot_id} ({where}): {exc}") from None
 
 
+def log_channel(bus: can.BusABC, robot_id: int) -> str:
+    """The channel a robot's CAN log names for both directions of its one bus: the
+    SocketCAN interface it is on, else ``vcan<id>``, the interface it would be on, so
+    that ``canplayer`` replays a log onto the robot's vcan as it stands."""
+    ch = getattr(bus, "channel", None)
+    return ch if isinstance(ch, str) and ch and not ch.isdigit() else f"vcan{robot_id}"
+
+
 def describe(bus: can.BusABC) -> str:
     """One line for logs: the bus class and its channel."""
     return f"{type(bus).__name__}: {bus.channel_info}"

@@ -189,6 +189,7 @@ def report(w: Watch, facts: RunFacts) -> dict[str, Any]:
         "stop_reason": facts.stop_reason,
         "targets": targets,
         "sim_time_s": round(w.t, 3),
+        "start_unix": w.start_unix,
         "wall_time_s": round(facts.wall_s, 3),
         "real_time_factor": round(w.t / facts.wall_s, 3) if facts.wall_s > 0 else None,
         "mode": facts.mode,

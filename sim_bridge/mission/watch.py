@@ -37,6 +37,7 @@ class Watch:
     key: bytes
     t: float = 0.0
     clock_heard: bool = False  # the sim's clock has reached us: the mesh is up
+    start_unix: float = 0.0  # the sim's tick 0, on the Unix clock: the CAN logs' zero
     ended: bool = False
     truth: dict[int, m.Truth] = field(default_factory=dict)
     truth_track: dict[int, Track] = field(default_factory=lambda: defaultdict(Track))
@@ -61,6 +62,7 @@ class Watch:
     def on_clock(self, c: m.Clock) -> None:
         self.clock_heard = True
         self.keys.epoch = c.epoch
+        self.start_unix = c.start_unix
         if not self.ended:
             self.t = max(self.t, c.t)
 

@@ -71,6 +71,7 @@ class SimBridge:
         # this mission's, on every tick: the agents bind their acoustic frames to it, so a
         # frame from another run (with the same key) is refused (protocol/acoustic/keys.py)
         self.epoch = secrets.randbits(63)
+        self.start_unix = time.time()  # when tick 0 is first announced: fixed for the mission
         self.rng = np.random.default_rng([sc.seed, 4242])
         self.pacer = Pacer(opts.speedup)
         expected = set(self.ids) if opts.lockstep and opts.expect_agents else set()
@@ -189,7 +190,8 @@ class SimBridge:
             if self.opts.speedup == 1
             else "speedup"
         )
-        clock = m.Clock(self.tick, self.t, self.dt, mode, self.opts.speedup, self.epoch)
+        clock = m.Clock(self.tick, self.t, self.dt, mode, self.opts.speedup, self.epoch,
+                        self.start_unix)  # fmt: skip
         self._clock_pub.put(T.CLOCK.encode(clock))
 
     # ----------------------------------------------------------------- the loop

@@ -57,14 +57,15 @@ GOLDEN = [
         + (b"\x93" + floats(0.0, 0.0, 0.25))
         + b"\x07",
     ),
-    (  # the epoch, over 2**32, as uint 64 (0xcf)
-        m.Clock(7, 0.14, 0.02, "lockstep", 1.0, 2**40),
-        b"\x96\x07"
+    (  # the epoch, over 2**32, as uint 64 (0xcf); the start time a float 64
+        m.Clock(7, 0.14, 0.02, "lockstep", 1.0, 2**40, 1.8e9),
+        b"\x97\x07"
         + floats(0.14, 0.02)
         + b"\xa8lockstep"
         + f(1.0)
         + b"\xcf"
-        + (2**40).to_bytes(8, "big"),
+        + (2**40).to_bytes(8, "big")
+        + f(1.8e9),
     ),
     # 300 as uint 16 (0xcd), 70000 as uint 32 (0xce)
     (m.ClockAck(3, 300, 70000, 5), b"\x94\x03\xcd\x01\x2c\xce\x00\x01\x11\x70\x05"),

@@ -44,7 +44,8 @@ def test_paced_time_runs_on_with_the_wall_between_ticks():
         (Clock(11, math.nan, math.nan, "lockstep", 1.0), "not positive"),
         (Clock(11, 11 * DT, DT, "lockstep", math.nan), "not positive"),
         (tick(-1), "is not tick x"),
-        (Clock(11, 11 * DT, DT, "lockstep", math.inf, 99), "epoch changed"),
+        (Clock(11, 11 * DT, DT, "lockstep", math.inf, 99), "epoch or start changed"),
+        (Clock(11, 11 * DT, DT, "lockstep", 1.0, 0, 1.8e9), "epoch or start changed"),
     ],
 )
 def test_a_tick_that_cannot_be_the_sims_is_refused_and_changes_nothing(bad, says):

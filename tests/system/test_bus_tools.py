@@ -136,13 +136,14 @@ def test_bus_tools_see_every_setpoint_and_the_esc_timeout(tmp_path, vcan1, bus_p
     # both tools saw the same set-points, frame for frame
     assert on_bus == _setpoints(logged_frames)
     # and the agent sent exactly those: its log (cut where the kill lost its buffer) is
-    # their beginning, stamped in sim time at 50 Hz per jet
+    # their beginning, stamped on the sim's clock at 50 Hz per jet
     sent = [f for f in _frames(agent_log) if not f.is_rx and f.arbitration_id in SETPOINT_IDS]
     assert len(sent) >= 4 * 50 * (KILL_AT_S - 2.0), len(sent)
     assert _setpoints(sent) == on_bus[: len(sent)]
     for jet in SETPOINT_IDS:
         stamps = np.array([f.timestamp for f in sent if f.arbitration_id == jet])
-        assert np.allclose(np.diff(stamps), 0.02, atol=1e-6), f"jet {jet:#x}"
+        # Unix stamps to the microsecond: a difference is within 2 µs of the 20 ms step
+        assert np.allclose(np.diff(stamps), 0.02, atol=2e-6), f"jet {jet:#x}"
     assert any(decode(f).enable for f in dumped_frames if f.arbitration_id in SETPOINT_IDS)
 
     # the ESC's timeout, on the kernel bus: after the last set-point, every jet reports it

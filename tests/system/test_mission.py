@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -15,13 +16,21 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from helpers import SCENARIOS, assert_all_exited_cleanly, robots_toml, run_mission, small_scenario
+from helpers import (
+    ROOT,
+    SCENARIOS,
+    assert_all_exited_cleanly,
+    robots_toml,
+    run_mission,
+    small_scenario,
+)
 
 from protocol.mission_key import write_key
 from protocol.scenario import parse_scenario
 from protocol.thrusters import FC_HEARTBEAT_ID
 from sim_bridge.mission.launcher import Mission, MissionError
 
+DBC = ROOT / "protocol" / "thrusters.dbc"
 # one robot 4 m from the target: it notices at once and locks alone
 NEAR = small_scenario(robots_toml((42.0, 53.0, 14.0)))
 # robot 1 notices at once, and 2 and 3 join its alliance over the modem
@@ -87,6 +96,10 @@ def test_mission_runs_every_process_and_reports_the_lock(twice):
     assert abs(len(beats) - report["sim_time_s"]) <= 2 and np.allclose(
         np.diff([f.timestamp for f in beats]), 1.0
     )
+    # one bus: one channel both ways, stamped on the Unix clock from the sim's tick 0
+    assert {f.channel for f in frames} == {"vcan1"}
+    assert frames[0].timestamp - report["start_unix"] == pytest.approx(0.0, abs=0.03)
+    _tools_read_the_log(out / "can" / "robot1.log", len(frames))
     # none lost: the agents stop first, and the sim takes everything, their goodbye too
     assert robot["can"]["sent_by_agent"] == robot["can"]["taken_by_esc"], robot["can"]
     assert robot["mavlink"]["received_by_gcs"] > 0 and robot["mavlink"]["agent_received"]["signed"]
@@ -96,12 +109,32 @@ def test_mission_runs_every_process_and_reports_the_lock(twice):
     assert len(trace["robots"]["1"]["truth"]["t"]) > 10
 
 
-def _before(frames: list[can.Message], t: float) -> list[tuple]:
+def _tools_read_the_log(log: Path, n: int) -> None:
+    """python-can's logconvert makes one ASC channel of it, cantools decodes it with the
+    DBC, and can-utils' log2asc (where installed) writes one header for it."""
+    asc = log.with_suffix(".asc")
+    subprocess.run([sys.executable, "-m", "can.logconvert", str(log), str(asc)], check=True,
+                   capture_output=True, timeout=120)  # fmt: skip
+    frames = list(can.LogReader(asc))
+    assert len(frames) == n and len({f.channel for f in frames}) == 1
+    decoded = subprocess.run(
+        [sys.executable, "-m", "cantools", "decode", "--single-line", str(DBC)],
+        stdin=log.open(), capture_output=True, text=True, timeout=120, check=True,
+    ).stdout.splitlines()  # fmt: skip
+    assert len(decoded) == n and sum("ThrusterSetpoint0(" in d for d in decoded) > 10
+    if shutil.which("log2asc"):
+        out = subprocess.run(["log2asc", "-I", str(log), "vcan1"], capture_output=True,
+                             text=True, timeout=120, check=True).stdout  # fmt: skip
+        assert out.count("base hex") == 1 and len(out.splitlines()) >= n
+
+
+def _before(frames: list[can.Message], t: float, start: float) -> list[tuple]:
     # before the last lock's tick, not through it: the frames of that tick race the
     # launcher's stop (an agent may be stopped before its fast loop runs it; seen once
-    # in CI, four frames of robot 3 at the lock's 36.2 s in one run and not the other)
-    return [(f.timestamp, f.arbitration_id, f.is_rx, bytes(f.data)) for f in frames
-            if f.timestamp < t]  # fmt: skip
+    # in CI, four frames of robot 3 at the lock's 36.2 s in one run and not the other).
+    # In sim time: the log's Unix stamps less the run's start, to the log's microsecond
+    return [(round(f.timestamp - start, 5), f.arbitration_id, f.is_rx, bytes(f.data))
+            for f in frames if f.timestamp - start < t]  # fmt: skip
 
 
 def test_the_same_mission_twice_in_lockstep_is_the_same_bit_for_bit(twice):
@@ -121,7 +154,8 @@ def test_the_same_mission_twice_in_lockstep_is_the_same_bit_for_bit(twice):
             assert n > 10 and a[track]["t"][:n] == b[track]["t"][:n], (rid, track)
             assert a[track][values][:n] == b[track][values][:n], (rid, track)
         frames = [list(can.LogReader(o / "can" / f"robot{rid}.log")) for o in outs]
-        assert _before(frames[0], end) == _before(frames[1], end), rid
+        start = [r["start_unix"] for r in reports]
+        assert _before(frames[0], end, start[0]) == _before(frames[1], end, start[1]), rid
 
 
 @pytest.mark.parametrize(
