@@ -97,6 +97,8 @@ MESSAGE_COMMANDS = frozenset({
     mp.mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
 })  # fmt: skip
 WATCHDOG_PERIOD_S = 0.1  # wall seconds between the stall watchdog's looks
+CHOOSABLE = ", ".join(s.name for s in sorted(mp.CHOOSABLE_STAGES))  # for a refusal's text
+Refusal = mp.Refusal | mp.Refused | None  # what a command handler returns: None accepts
 
 
 @dataclass
@@ -578,11 +580,11 @@ class Agent:
     def locked_count(self) -> int:
         return sum(1 for i in self.brain.targets.values() if i.flag is TargetFlag.SEARCHED)
 
-    def _on_command(self, msg: Any) -> mp.Refusal | None:
+    def _on_command(self, msg: Any) -> Refusal:
         cmd, mav = msg.command, mp.mav
         if cmd == mav.MAV_CMD_COMPONENT_ARM_DISARM:
             if msg.param1 not in (0.0, 1.0):
-                return mp.Refusal.BAD_PARAM
+                return mp.Refused(mp.Refusal.BAD_PARAM, "1 arm, 0 disarm")
             self.armed = msg.param1 == 1.0
             if not self.armed:
                 self.searching = False
@@ -599,7 +601,8 @@ class Agent:
                 self.speed = self.cfg.model.max_speed_m_s
             elif v != -1:
                 if not 0 < v <= self.cfg.model.max_speed_m_s:
-                    return mp.Refusal.BAD_PARAM
+                    top = self.cfg.model.max_speed_m_s
+                    return mp.Refused(mp.Refusal.BAD_PARAM, f"0 < m/s <= {top:g}")
                 self.speed = float(v)
         elif cmd in MESSAGE_COMMANDS:
             return self._message_command(cmd, msg)
@@ -607,7 +610,7 @@ class Agent:
             return mp.Refusal.UNSUPPORTED
         return None
 
-    def _message_command(self, cmd: int, msg: Any) -> mp.Refusal | None:
+    def _message_command(self, cmd: int, msg: Any) -> Refusal:
         """The commands about messages: request one, change or tell a stream's rate."""
         assert self.telemetry is not None
         mav, tm = mp.mav, self.telemetry
@@ -615,18 +618,19 @@ class Agent:
             name: str | None = "HOME_POSITION"
         elif cmd == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             name = "AUTOPILOT_VERSION"
-        elif math.isfinite(msg.param1) and msg.param1 == int(msg.param1):
-            name = mp.message_name(int(msg.param1))
+        elif (msg_id := _whole(msg.param1)) is not None:
+            name = mp.message_name(msg_id)
         else:
-            return mp.Refusal.BAD_PARAM
+            return mp.Refused(mp.Refusal.BAD_PARAM, "a message id")
         if cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
             try:
                 tm.streams.set(name or "", msg.param2)
             except ValueError:
-                return mp.Refusal.BAD_PARAM
+                shortest = round(tm.streams.shortest_s * 1e6)
+                return mp.Refused(mp.Refusal.BAD_PARAM, f"a stream, >= {shortest} us")
         elif cmd == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
             if name is None:
-                return mp.Refusal.BAD_PARAM
+                return mp.Refused(mp.Refusal.BAD_PARAM, "a message id")
             tm.requested.append(("MESSAGE_INTERVAL", name))
         elif name in mp.REQUESTABLE:
             tm.requested.append((name, name))
@@ -634,19 +638,20 @@ class Agent:
             return mp.Refusal.UNSUPPORTED
         return None
 
-    def _set_mode(self, base_mode: float, custom_mode: float) -> mp.Refusal | None:
+    def _set_mode(self, base_mode: float, custom_mode: float) -> Refusal:
         """DO_SET_MODE and SET_MODE: the stage a user chose (``CHOOSABLE_STAGES``)."""
-        if not int(base_mode) & mp.mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return mp.Refusal.BAD_PARAM
+        base = _whole(base_mode)
+        if base is None or not base & mp.mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return mp.Refused(mp.Refusal.BAD_PARAM, "custom mode flag")
         try:
-            stage = Stage(int(custom_mode))
+            stage = Stage(_whole(custom_mode))
         except ValueError:
-            return mp.Refusal.BAD_PARAM
+            return mp.Refused(mp.Refusal.BAD_PARAM, CHOOSABLE)
         return self._choose(stage)
 
-    def _choose(self, stage: Stage) -> mp.Refusal | None:
+    def _choose(self, stage: Stage) -> Refusal:
         if stage not in mp.CHOOSABLE_STAGES:
-            return mp.Refusal.BAD_PARAM
+            return mp.Refused(mp.Refusal.BAD_PARAM, CHOOSABLE)
         if stage is Stage.CRUISE:
             if not self.armed:
                 return mp.Refusal.NOT_NOW
@@ -709,3 +714,9 @@ class Agent:
             t, self.id, int(self.stage), figures, self.counters(), est, sd, tuple(self.locks)
         )
         self.mesh.publish_status(status)
+
+
+def _whole(v: float) -> int | None:
+    """A command parameter that must be a whole number, or None if it is not one (NaN and
+    infinities included: a frame must not be able to raise)."""
+    return int(v) if math.isfinite(v) and v == int(v) else None

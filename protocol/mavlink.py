@@ -264,6 +264,13 @@ class Refusal(StrEnum):
     UNKNOWN = "unknown"  # a parameter that does not exist
 
 
+class Refused(NamedTuple):
+    """A refusal with the limit the value broke, for the text (``0 < m/s <= 0.5``)."""
+
+    refusal: Refusal
+    limit: str = ""
+
+
 REFUSAL_RESULT: dict[Refusal, int] = {
     Refusal.UNSIGNED: mav.MAV_RESULT_DENIED,
     Refusal.BAD_SIGNATURE: mav.MAV_RESULT_DENIED,
@@ -313,7 +320,9 @@ _PATTERNS: dict[Event, re.Pattern[str]] = {
     Event.LOCKED: re.compile(rf"target locked at (?P<x>{_NUM}),(?P<y>{_NUM}),(?P<z>{_NUM})"),
     Event.FAILSAFE: re.compile(r"failsafe (?P<name>\S+)"),
     Event.FAILSAFE_CLEARED: re.compile(r"failsafe (?P<name>\S+) cleared"),
-    Event.REFUSED: re.compile(r"cmd (?P<command>\d+) refused: (?P<reason>.+)"),
+    Event.REFUSED: re.compile(
+        r"cmd (?P<command>\d+) refused: (?P<reason>[a-z ]+?)(?: \((?P<limit>[^()]*)\))?"
+    ),
     Event.PARAM_REFUSED: re.compile(r"param (?P<name>[A-Z0-9_]+) refused: (?P<reason>.+)"),
     Event.PARAM_SET: re.compile(r"param (?P<name>\w+) = (?P<value>\S+)(?P<later> at start)?"),
 }
@@ -365,9 +374,13 @@ def failsafe_cleared_text(name: str) -> StatusText:
     return _status(Event.FAILSAFE_CLEARED, f"failsafe {name} cleared")
 
 
-def refused_text(command: int, reason: Refusal) -> StatusText:
-    """``cmd 300 refused: not now``: a command was refused, and why."""
-    return _status(Event.REFUSED, f"cmd {command} refused: {reason}")
+def refused_text(command: int, reason: Refusal, limit: str = "") -> StatusText:
+    """``cmd 300 refused: not now``, ``cmd 178 refused: bad param (0 < m/s <= 0.5)``: a
+    command was refused, why, and the limit broken (cut to what the text has room for)."""
+    text = f"cmd {command} refused: {reason}"
+    if limit:
+        text += f" ({limit[: STATUSTEXT_LEN - len(text) - 3]})"
+    return _status(Event.REFUSED, text)
 
 
 def param_refused_text(name: str, reason: str) -> StatusText:
@@ -390,7 +403,7 @@ def parse_status_text(text: str) -> tuple[Event, dict[str, Any]] | None:
 
     Fields: STAGE ``stage`` (Stage); NOTICED ``intensity``; ALLIANCE ``members`` (tuple of
     sysids); LOCKED ``position`` (x, y, z); FAILSAFE and FAILSAFE_CLEARED ``name``;
-    REFUSED ``command`` (MAV_CMD id) and ``reason`` (Refusal); PARAM_REFUSED ``name`` and
+    REFUSED ``command`` (MAV_CMD id), ``reason`` (Refusal) and ``limit``; PARAM_REFUSED ``name`` and
     ``reason`` (text); PARAM_SET ``name``, ``value`` and ``live``.
     """
     for event, pattern in _PATTERNS.items():
@@ -409,7 +422,8 @@ def parse_status_text(text: str) -> tuple[Event, dict[str, Any]] | None:
                 case Event.LOCKED:
                     return event, {"position": (float(g["x"]), float(g["y"]), float(g["z"]))}
                 case Event.REFUSED:
-                    return event, {"command": int(g["command"]), "reason": Refusal(g["reason"])}
+                    return event, {"command": int(g["command"]), "reason": Refusal(g["reason"]),
+                                   "limit": g["limit"] or ""}  # fmt: skip
                 case Event.PARAM_REFUSED:
                     return event, {"name": g["name"], "reason": g["reason"]}
                 case Event.PARAM_SET:

@@ -28,7 +28,7 @@ from protocol.geodesy import e7
 from protocol.transport.mavlink_link import Frame, check_command, open_link, send_ack
 
 # a command handler returns None to accept, or the reason it refuses
-Handler = Callable[[mav.MAVLink_command_long_message], mp.Refusal | None]
+Handler = Callable[[mav.MAVLink_command_long_message], mp.Refusal | mp.Refused | None]
 # a handler of any other message type it is given
 Service = Callable[[Frame], None]
 
@@ -160,15 +160,16 @@ class MavlinkIO:
         command = int(getattr(msg, "command", 0))
         self.answer(msg, command, refusal)
 
-    def answer(self, msg: Any, command: int, refusal: mp.Refusal | None) -> None:
+    def answer(self, msg: Any, command: int, refused: mp.Refusal | mp.Refused | None) -> None:
         """COMMAND_ACK ``command`` to ``msg``'s sender, accepted or refused (with the
         refusal's text, rate-limited), and count it."""
+        refusal, limit = refused if isinstance(refused, mp.Refused) else (refused, "")
         self.commands["accepted" if refusal is None else f"refused: {refusal.value}"] += 1
         result = mp.RESULT_ACCEPTED if refusal is None else mp.REFUSAL_RESULT[refusal]
         with self._lock:
             send_ack(self.link, msg, result, command)
         if refusal is not None:
-            self.refusal_text(command, refusal.value, mp.refused_text(command, refusal))
+            self.refusal_text(command, refusal.value, mp.refused_text(command, refusal, limit))
 
 
 def boot_ms(t: float) -> int:

@@ -49,15 +49,16 @@ def test_return_is_accepted_and_stops_the_search(robot):
 
 
 @pytest.mark.parametrize(
-    ("command", "params"),
-    [(ARM, (0.5,)), (SPEED, (1.0, 99.0)), (SPEED, (1.0, 0.0))],
+    ("command", "params", "limit"),
+    [(ARM, (0.5,), "1 arm, 0 disarm"), (SPEED, (1.0, 99.0), "0 < m/s <= 0.5"),
+     (SPEED, (1.0, 0.0), "0 < m/s <= 0.5")],
     ids=["arm-0.5", "speed-too-fast", "speed-zero"],
-)
-def test_a_bad_param_is_denied_and_not_acted_on(robot, command, params):
+)  # fmt: skip
+def test_a_bad_param_is_denied_not_acted_on_and_the_limit_said(robot, command, params, limit):
     speed = robot.agent.speed
     result, texts = robot.command(command, *params)
     assert result == mav.MAV_RESULT_DENIED
-    assert texts == [f"cmd {command} refused: bad param"]
+    assert texts == [f"cmd {command} refused: bad param ({limit})"]
     assert not robot.agent.armed and robot.agent.speed == speed
 
 

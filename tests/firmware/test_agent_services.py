@@ -354,3 +354,12 @@ def test_ftp_has_no_files_so_a_param_file_request_is_refused_at_once(robot):
     assert (seq, session, opcode, size, req_opcode) == (8, 3, FTP_NAK, 1, 4)
     assert bytes(reply.payload)[FTP_HEADER.size] == 10  # FileNotFound
     assert (reply.target_system, reply.target_component) == (mp.GCS_SYSID, mp.GCS_COMPID)
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf, 2.5])
+def test_a_mode_or_message_id_that_is_no_whole_number_is_denied_not_raised(robot, value):
+    mode = mav.MAV_CMD_DO_SET_MODE
+    assert robot.command(mode, value, Stage.IDLE)[0] == mav.MAV_RESULT_DENIED
+    assert robot.command(mode, CUSTOM, value)[0] == mav.MAV_RESULT_DENIED
+    result, said = robot.command(mav.MAV_CMD_REQUEST_MESSAGE, value)
+    assert result == mav.MAV_RESULT_DENIED and said == ["cmd 512 refused: bad param (a message id)"]

@@ -209,7 +209,7 @@ def test_unsigned_or_wrongly_signed_command_is_refused_with_ack(net, key, signat
     assert text.severity == mav.MAV_SEVERITY_WARNING
     assert parse_status_text(text.text) == (
         Event.REFUSED,
-        {"command": mav.MAV_CMD_MISSION_START, "reason": refusal},
+        {"command": mav.MAV_CMD_MISSION_START, "reason": refusal, "limit": ""},
     )
 
 
@@ -356,7 +356,7 @@ STATUS_CASES = [
     (
         refused_text(mav.MAV_CMD_MISSION_START, Refusal.NOT_NOW),
         Event.REFUSED,
-        {"command": mav.MAV_CMD_MISSION_START, "reason": Refusal.NOT_NOW},
+        {"command": mav.MAV_CMD_MISSION_START, "reason": Refusal.NOT_NOW, "limit": ""},
     ),
 ]
 

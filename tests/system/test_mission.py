@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import signal
@@ -84,6 +85,14 @@ def test_mission_runs_every_process_and_reports_the_lock(twice):
     ).stdout  # fmt: skip
     travelled = float(re.search(r"Total distance : ([\d.]+)m", summary).group(1))
     assert 0.5 * robot["path_length_m"] < travelled < 2.0 * robot["path_length_m"], summary
+    # and mavgraph plots it (it broke on matplotlib 3.10: the pin keeps it working)
+    graph = out / "depth.png"
+    subprocess.run(
+        [sys.executable, str(Path(sys.executable).with_name("mavgraph.py")), "--output",
+         str(graph), str(out / "mission.tlog"), "LOCAL_POSITION_NED.z"],
+        capture_output=True, timeout=120, check=True, env={**os.environ, "MPLBACKEND": "Agg"},
+    )  # fmt: skip
+    assert graph.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # the robot's CAN log reads back with python-can: set-points out, ESC status in
     frames = list(can.LogReader(out / "can" / "robot1.log"))
     sent = [f for f in frames if not f.is_rx]
