@@ -22,6 +22,7 @@ from protocol.acoustic import Stage
 from protocol.transport.mavlink_link import Signature
 
 LINK_LOST_S = 5.0  # a robot is lost after this long without a HEARTBEAT
+ACK_TIMEOUT_S = 3.0  # a command no ACK answered within this is reported (robots ACK at once)
 
 
 def _enum_name(enum: str, value: int) -> str:
@@ -81,6 +82,11 @@ class Robot:
     track: list[tuple[float, float, float, float]] = field(default_factory=list)
     stages: list[tuple[float, Stage]] = field(default_factory=list)
     last_ack: str | None = None
+    battery_v: float | None = None  # the thruster bus (SYS_STATUS), once the ESCs report it
+
+    @property
+    def depth(self) -> float | None:
+        return None if self.position is None else self.position[2]
 
     @property
     def loss_pct(self) -> float:
@@ -112,6 +118,7 @@ class Robot:
             "received": self.received,
             "missed": self.missed,
             "loss_pct": round(self.loss_pct, 2),
+            "battery_v": self.battery_v,
         }
 
 
@@ -124,6 +131,7 @@ class Monitor:
         self.targets: list[Target] = []
         self.log: list[LogEvent] = []
         self.untrusted: dict[int, Counter[Signature]] = {}  # sysid -> frames left out
+        self.pending: dict[tuple[int, int], float] = {}  # (sysid, MAV_CMD) -> when sent
 
     def note(self, t: float, sysid: int, kind: str, text: str, **fields: Any) -> LogEvent:
         """Add an event to the log (also used by the shells for commands sent)."""
@@ -152,9 +160,24 @@ class Monitor:
             handler(t, r, msg)
         return self.log[start:]
 
+    def expect_ack(self, t: float, target: int, command: int) -> list[int]:
+        """A command went to ``target`` (0: every robot not lost): wait for their ACKs;
+        the robots it went to."""
+        ids = [target] if target else [r.sysid for r in self.robots.values() if not r.lost]
+        for sysid in ids:
+            self.pending[sysid, command] = t
+        return ids
+
     def tick(self, t: float) -> list[LogEvent]:
-        """Mark robots whose last HEARTBEAT is older than ``lost_after_s`` as lost."""
+        """Mark robots whose last HEARTBEAT is older than ``lost_after_s`` as lost, and
+        report commands no ACK answered within ``ACK_TIMEOUT_S``."""
         start = len(self.log)
+        for (sysid, command), sent in list(self.pending.items()):
+            if t - sent > ACK_TIMEOUT_S:
+                del self.pending[sysid, command]
+                name = _enum_name("MAV_CMD", command)
+                self.note(t, sysid, "no_ack", f"no ACK for {name} in {ACK_TIMEOUT_S:g} s",
+                          command=command)  # fmt: skip
         for r in self.robots.values():
             age = r.heartbeat_age(t)
             if not r.lost and age is not None and age > self.lost_after_s:
@@ -215,6 +238,8 @@ class Monitor:
         r.yaw = msg.yaw
 
     def _on_sys_status(self, t: float, r: Robot, msg: mav.MAVLink_sys_status_message) -> None:
+        mv = msg.voltage_battery
+        r.battery_v = None if mv == 0xFFFF else round(mv / 1000, 2)
         failed = mp.failed_sensors(msg)
         if failed != r.failed:
             r.failed = failed
@@ -250,6 +275,7 @@ class Monitor:
         result = _enum_name("MAV_RESULT", msg.result)
         command = _enum_name("MAV_CMD", msg.command)
         r.last_ack = f"{command} {result}"
+        self.pending.pop((r.sysid, msg.command), None)
         self.note(t, r.sysid, "ack", f"{command}: {result}", command=msg.command, result=result)
 
 

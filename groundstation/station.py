@@ -160,7 +160,13 @@ class Station:
             cmd = parse_command(line)
         except ValueError as exc:
             return self.monitor.note(t, 0, "error", str(exc))
+        known = self.monitor.robots
+        if cmd.target and cmd.target not in known:  # never heard: the station has no address
+            heard = ", ".join(map(str, sorted(known))) or "none yet"
+            return self.monitor.note(t, 0, "error", f"{cmd.verb}: no robot {cmd.target} heard "
+                                     f"(robots: {heard}); not sent")  # fmt: skip
         send_command(self.link, cmd.target, cmd.command, *cmd.params)
+        self.monitor.expect_ack(t, cmd.target, cmd.command)
         who = "all" if cmd.target == 0 else str(cmd.target)
         return self.monitor.note(t, cmd.target, "command", f"{cmd.verb} {who}",
                                  verb=cmd.verb, command=cmd.command)  # fmt: skip

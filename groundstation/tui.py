@@ -14,6 +14,7 @@ import time
 import tty
 from collections.abc import Callable
 
+from rich import box
 from rich.console import Console, Group
 from rich.layout import Layout
 from rich.live import Live
@@ -22,7 +23,7 @@ from rich.table import Table
 from rich.text import Text
 
 from groundstation.commands import HELP
-from groundstation.monitor import Monitor
+from groundstation.monitor import Monitor, Robot
 from groundstation.station import Station
 
 MAP_W, MAP_H = 44, 14
@@ -30,28 +31,51 @@ LINK_STYLE = {"up": "green", "lost": "bold red", "no heartbeat": "yellow"}
 SIG_STYLE = {"signed": "green", "unsigned": "yellow", "bad": "bold red", "unchecked": "yellow"}
 
 
-def robots_table(m: Monitor, t: float) -> Table:
-    tb = Table(expand=True, title="Robots", title_justify="left")
-    for col in ("id", "link", "hb age", "stage", "armed", "x,y,z (m)", "health",
-                "failsafes", "signature", "loss %", "last ack"):  # fmt: skip
-        tb.add_column(col)
+WIDE = 150  # columns from which the robots table shows every field
+
+
+def _robot_cells(r: Robot, t: float) -> dict[str, Text | str]:
+    age = r.heartbeat_age(t)
+    link = r.link_state()
+    sig = r.signature.value if r.signature else "-"
+    alerts = r.failed + sorted(r.failsafes)
+    return {
+        "id": str(r.sysid),
+        "link": Text(link, LINK_STYLE[link]),
+        "hb age": "-" if age is None else f"{age:.1f}s",
+        "stage": r.stage.name if r.stage is not None else "-",
+        "armed": "yes" if r.armed else "no",
+        "x,y,z (m)": "-" if r.position is None else "{:.1f},{:.1f},{:.1f}".format(*r.position),
+        "depth": "-" if r.depth is None else f"{r.depth:.1f}m",
+        "batt": "-" if r.battery_v is None else f"{r.battery_v:.1f}V",
+        "health": Text(",".join(r.failed) or "ok", "red" if r.failed else "green"),
+        "failsafes": Text(",".join(sorted(r.failsafes)) or "-", "bold red" if r.failsafes else ""),
+        "alerts": Text(",".join(alerts) or "ok", "bold red" if alerts else "green"),
+        "signature": Text(sig, SIG_STYLE.get(sig, "")),
+        "loss %": f"{r.loss_pct:.1f}",
+        "last ack": r.last_ack or "-",
+    }
+
+
+# the columns, as wide and as narrow terminals get them (narrow: one line per robot at 80)
+WIDE_COLUMNS = ("id", "link", "hb age", "stage", "armed", "x,y,z (m)", "depth", "batt",
+                "health", "failsafes", "signature", "loss %", "last ack")  # fmt: skip
+NARROW_COLUMNS = ("id", "link", "stage", "armed", "depth", "batt", "loss %", "alerts", "last ack")
+
+
+def robots_table(m: Monitor, t: float, width: int = WIDE) -> Table:
+    """A row per robot, never wrapped: below ``WIDE`` columns the narrow set (failed
+    units and failsafes as one "alerts" cell), cells cut with an ellipsis, so every robot
+    stays on screen from 80 columns up."""
+    wide = width >= WIDE
+    columns = WIDE_COLUMNS if wide else NARROW_COLUMNS
+    tb = Table(expand=True, title="Robots", title_justify="left",
+               box=box.HEAVY_HEAD if wide else box.SIMPLE_HEAD, pad_edge=wide)  # fmt: skip
+    for col in columns:
+        tb.add_column(col, no_wrap=True, overflow="ellipsis")
     for r in sorted(m.robots.values(), key=lambda r: r.sysid):
-        age = r.heartbeat_age(t)
-        link = r.link_state()
-        sig = r.signature.value if r.signature else "-"
-        tb.add_row(
-            str(r.sysid),
-            Text(link, LINK_STYLE[link]),
-            "-" if age is None else f"{age:.1f}s",
-            r.stage.name if r.stage is not None else "-",
-            "yes" if r.armed else "no",
-            "-" if r.position is None else "{:.1f},{:.1f},{:.1f}".format(*r.position),
-            Text(",".join(r.failed) or "ok", "red" if r.failed else "green"),
-            Text(",".join(sorted(r.failsafes)) or "-", "bold red" if r.failsafes else ""),
-            Text(sig, SIG_STYLE.get(sig, "")),
-            f"{r.loss_pct:.1f}",
-            r.last_ack or "-",
-        )
+        cells = _robot_cells(r, t)
+        tb.add_row(*(cells[c] for c in columns))
     if m.untrusted:  # frames left out of the picture: the operator should know they come
         tb.caption = "left out, not signed with the mission key: " + ", ".join(
             f"{n} {sig.value} from {sysid}"
@@ -139,12 +163,12 @@ class Prompt:
                 self.buffer += ch
 
 
-def render(m: Monitor, t0: float, prompt: Prompt, height: int) -> Layout:
+def render(m: Monitor, t0: float, prompt: Prompt, height: int, width: int = WIDE) -> Layout:
     t = time.time()
     layout = Layout()
     n = len(m.robots)
     layout.split_column(
-        Layout(robots_table(m, t), name="robots", size=n + 5),
+        Layout(robots_table(m, t, width), name="robots", size=n + 5),
         Layout(name="mid", size=MAP_H + 3),
         Layout(name="log"),
         Layout(name="prompt", size=3),
@@ -180,7 +204,8 @@ def run_tui(station: Station, duration: float | None) -> None:
                 now = time.monotonic()
                 if now - last >= 0.2:
                     last = now
-                    live.update(render(station.monitor, t0, prompt, console.height), refresh=True)
+                    view = render(station.monitor, t0, prompt, console.height, console.width)
+                    live.update(view, refresh=True)
 
             station.run(on_event=refresh, on_loop=refresh, duration=duration, poll_s=0.1)
     finally:

@@ -168,3 +168,30 @@ def test_command_lines(line, target, command, params):
 def test_bad_command_lines(line):
     with pytest.raises(ValueError):
         parse_command(line)
+
+
+def test_a_command_no_ack_answers_is_reported_once_after_the_timeout():
+    from groundstation.monitor import ACK_TIMEOUT_S
+
+    m, r1, r2 = Monitor(), Robot(1), Robot(2)
+    m.feed(0.0, r1.heartbeat(), S)
+    m.feed(0.0, r2.heartbeat(), S)
+    arm = mav.MAV_CMD_COMPONENT_ARM_DISARM
+    assert m.expect_ack(1.0, 0, arm) == [1, 2]  # "all": every robot not lost
+    m.feed(1.2, r1.frame("command_ack", arm, mav.MAV_RESULT_ACCEPTED), S)
+    assert m.tick(1.0 + ACK_TIMEOUT_S - 0.1) == []
+    late = [e for e in m.tick(1.0 + ACK_TIMEOUT_S + 0.1) if e.kind == "no_ack"]
+    assert [(e.sysid, e.text) for e in late] == [(2, "no ACK for COMPONENT_ARM_DISARM in 3 s")]
+    assert not [e for e in m.tick(10.0) if e.kind == "no_ack"]  # said once
+
+
+def test_battery_and_depth_from_sys_status_and_position():
+    m, r = Monitor(), Robot(4)
+    m.feed(0.0, r.heartbeat(), S)
+    status = r.frame("sys_status", mp.SENSORS_ALL, mp.SENSORS_ALL, mp.HEALTH_ALL, 0, 12400, -1,
+                     -1, 0, 0, 0, 0, 0, 0)  # fmt: skip
+    m.feed(0.1, status, S)
+    m.feed(0.2, r.frame("local_position_ned", 0, 1.0, 2.0, 7.5, 0.0, 0.0, 0.0), S)
+    robot = m.robots[4]
+    assert robot.battery_v == 12.4 and robot.depth == 7.5 and robot.failed == []
+    assert robot.as_json(0.3)["battery_v"] == 12.4

@@ -110,3 +110,18 @@ def test_forwarding_is_two_way_signed_only_and_the_tlog_has_both_directions(tmp_
     while (msg := log.recv_msg()) is not None:
         seen.add((msg.get_srcSystem(), msg.get_type()))
     assert {(1, "HEARTBEAT"), (1, "COMMAND_ACK"), (255, "HEARTBEAT"), (255, "COMMAND_LONG")} <= seen
+
+
+def test_a_command_to_a_robot_never_heard_is_not_sent_and_says_so(tmp_path):
+    key = write_key(tmp_path / "mission.key")
+    station = Station(f"udpin:127.0.0.1:{free_port(socket.SOCK_DGRAM)}", key)
+    try:
+        ev = station._command(0.0, "arm 7")
+        assert (
+            ev.kind == "error" and ev.text == "arm: no robot 7 heard (robots: none yet); not sent"
+        )
+        assert station.monitor.pending == {}
+        ev = station._command(0.0, "arm all")  # to everyone heard: nobody yet, nothing pending
+        assert ev.kind == "command" and station.monitor.pending == {}
+    finally:
+        station.close()
