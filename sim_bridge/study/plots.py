@@ -99,8 +99,17 @@ def fitness(sc: Scenario, run: RunResult, path: Path) -> None:
     _save(fig, path)
 
 
+def time_axis(times: Mapping[str, list[float]], max_time_s: float) -> tuple[float, bool]:
+    """The time axis's top (the slowest run, and a margin) and whether a run reached the
+    limit (failed runs sit at it)."""
+    top = max((t for ts in times.values() for t in ts), default=max_time_s)
+    return max(top, 1.0) * 1.08, top >= max_time_s
+
+
 def time_to_lock_boxplot(times: Mapping[str, list[float]], max_time_s: float, path: Path) -> None:
-    """Box plot of the time to lock all targets per method; failed runs sit at the limit."""
+    """Box plot of the time to lock all targets per method; failed runs sit at the limit.
+    The axis runs to the data (the limit drawn only when a run reached it): with every run
+    locking in minutes, an axis to a 3600 s limit squashed the boxes flat."""
     fig = Figure(figsize=(1.6 * len(times) + 2.5, 4.5))
     ax = fig.add_subplot()
     labels = [display_name(m) for m in times]
@@ -109,12 +118,15 @@ def time_to_lock_boxplot(times: Mapping[str, list[float]], max_time_s: float, pa
     for x, ts in enumerate(times.values(), start=1):
         jitter = np.linspace(-0.12, 0.12, len(ts)) if len(ts) > 1 else np.zeros(1)
         ax.plot(x + jitter, ts, ".", color="tab:blue", alpha=0.5, ms=5)
-    ax.axhline(max_time_s, color="tab:red", ls="--", lw=1, label=f"time limit {max_time_s:g} s")
-    ax.set(ylabel="time to lock all targets (s)", ylim=(0, max_time_s * 1.05))
+    top, reached = time_axis(times, max_time_s)
+    if reached:
+        ax.axhline(max_time_s, color="tab:red", ls="--", lw=1,
+                   label=f"time limit {max_time_s:g} s (runs that failed)")  # fmt: skip
+        ax.legend(fontsize=8)
+    ax.set(ylabel="time to lock all targets (s)", ylim=(0, top))
     ax.set_title("Time to lock all targets per method")
     ax.tick_params(axis="x", labelsize=8)
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=8)
     _save(fig, path)
 
 

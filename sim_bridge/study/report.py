@@ -5,6 +5,7 @@ Pure functions; the order of the runs does not matter, only their methods and va
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
@@ -252,16 +253,13 @@ def _times(runs: list[RunResult]) -> dict[int, float]:
     return {r.seed: r.time_to_all_locked_s for r in runs}
 
 
+# a run's record in results.json: every figure of it, not its trace and fitness curves
+_NOT_RECORDED = ("method", "trace", "fitness_curves")
+
+
 def _run_record(r: RunResult) -> dict[str, object]:
-    return {
-        "seed": r.seed,
-        "success": r.success,
-        "time_to_all_locked_s": r.time_to_all_locked_s,
-        "capture_iterations": r.capture_iterations,
-        "evaluations": r.evaluations,
-        "alliances": r.alliances,
-        "give_ups": r.give_ups,
-    }
+    d = dataclasses.asdict(r)
+    return {k: v for k, v in d.items() if k not in _NOT_RECORDED}
 
 
 def _median(values: Iterable[float], digits: int) -> float:

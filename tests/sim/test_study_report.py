@@ -76,14 +76,25 @@ def test_block_keeps_every_key_and_adds_the_new_ones():
     assert b["capture_efficiency"] == {"median": 0.7}  # over the two runs that have one
     detail = b["runs_detail"]
     assert [d["seed"] for d in detail] == [0, 1, 2]
-    assert detail[2] == {
+    assert detail[2] == {  # every figure of the run, none of its traces
         "seed": 2,
         "success": False,
         "time_to_all_locked_s": LIMIT,
+        "locked_at_s": [None],
         "capture_iterations": 10,
         "evaluations": 40,
+        "path_length_m": 500.0,
+        "bytes_sent_per_robot": 64.0,
+        "collisions": 0,
+        "compute_s": 0.1,
+        "frames_sent": 20,
+        "frames_lost": 2,
+        "frames_offered": 5,
+        "frames_delivered": 0,
         "alliances": 3,
         "give_ups": 3,
+        "capture_efficiency": None,
+        "lock_positions": [],
     }
 
 
@@ -211,3 +222,11 @@ def test_noise_sweep_writes_two_figures(tmp_path):
     files = plots.noise_sweep(levels, by_level, tmp_path)
     assert [f.name for f in files] == ["noise_sweep_success.png", "noise_sweep_time.png"]
     assert all(f.stat().st_size > 1000 for f in files)
+
+
+def test_the_time_axis_runs_to_the_data_and_to_the_limit_only_if_reached():
+    from sim_bridge.study.plots import time_axis
+
+    assert time_axis({"iabc": [120.0, 250.0], "pso": [300.0]}, 3600.0) == (324.0, False)
+    top, reached = time_axis({"iabc": [120.0, 3600.0]}, 3600.0)
+    assert reached and top == pytest.approx(3888.0)

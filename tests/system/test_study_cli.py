@@ -91,9 +91,13 @@ def test_same_seed_same_results_whatever_the_jobs(out, tmp_path):
     assert proc.returncode == 0, proc.stderr
 
     def blocks(d):
+        # all but the compute times, which are the machine's
         doc = json.loads((d / "results.json").read_text())
-        return {m: {k: v for k, v in b.items() if k != "compute_s_per_run"}
-                for m, b in doc["methods"].items()}  # fmt: skip
+        for b in doc["methods"].values():
+            del b["compute_s_per_run"]
+            for run in b["runs_detail"]:
+                del run["compute_s"]
+        return doc["methods"]
 
     assert blocks(tmp_path) == blocks(out)
 
