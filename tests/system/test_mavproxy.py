@@ -1,9 +1,10 @@
 """MAVProxy, as a field engineer runs it, on the ground station's ``--out`` port against a
 running agent: without the key its commands are refused with a reason; with ``signing key
 <passphrase>`` (the key from ``asr-swarm key``) ``param fetch`` lists the parameters,
-``wp list`` answers, ``arm throttle`` and a return work, and ``param set`` changes how the
-robot moves at once (the rise speed, seen in the sim's ground truth) and lives on in the
-agent's parameter file."""
+``wp list`` answers, REQUEST_MESSAGE, SET_MESSAGE_INTERVAL and DO_SET_MODE are accepted,
+the battery, HUD, time, home and global position show, ``arm throttle`` and a return
+work, and ``param set`` changes how the robot moves at once (the rise speed, seen in the
+sim's ground truth) and lives on in the agent's parameter file."""
 
 from __future__ import annotations
 
@@ -113,6 +114,16 @@ def test_mavproxy_fetches_sets_and_commands_through_the_ground_station(tmp_path)
         mp.expect(r"Received 49 parameters", at)
         mp.expect(r"CTL_RISE_SPD\s+0\.25", mp.do("param show CTL_RISE_SPD"))
         mp.expect(r"Requesting 0 waypoints", mp.do("wp list"))
+        # the capability and message services, and the telemetry a GCS shows
+        mp.do("long REQUEST_MESSAGE 148")  # MAVProxy keeps this command's ACK to itself
+        time.sleep(1.0)
+        mp.expect(r"AUTOPILOT_VERSION \{capabilities : 139270", mp.do("status AUTOPILOT_VERSION"))
+        at = mp.do("long SET_MESSAGE_INTERVAL 30 2000000")  # ATTITUDE at 0.5 Hz
+        mp.expect(r"SET_MESSAGE_INTERVAL: ACCEPTED", at)
+        for kind, field in (("BATTERY_STATUS", "voltages : \\[12"), ("VFR_HUD", "alt : -"),
+                            ("SYSTEM_TIME", "time_boot_ms"), ("HOME_POSITION", "latitude"),
+                            ("GLOBAL_POSITION_INT", "lat : 39")):  # fmt: skip
+            mp.expect(rf"{kind} {{.*{field}", mp.do(f"status {kind}"))
 
         mp.expect(r"param CTL_RISE_SPD = 0\.05", mp.do("param set CTL_RISE_SPD 0.05"))
         mp.expect(r"COMPONENT_ARM_DISARM: ACCEPTED", mp.do("arm throttle"))
@@ -122,6 +133,9 @@ def test_mavproxy_fetches_sets_and_commands_through_the_ground_station(tmp_path)
         mp.expect(r"param CTL_RISE_SPD = 0\.25", mp.do("param set CTL_RISE_SPD 0.25"))
         time.sleep(3.0)
         fast = rise_rate(truth, 4.0)
+        at = mp.do("long DO_SET_MODE 1 0")  # IDLE: stop, hold
+        mp.expect(r"DO_SET_MODE: ACCEPTED", at)
+        mp.expect(r"AP: stage IDLE", at)
         print(f"rise rate: {slow:.3f} m/s at CTL_RISE_SPD 0.05, {fast:.3f} m/s at 0.25")
         assert 0.03 < slow < 0.08 and 0.15 < fast < 0.32, (slow, fast)
         assert read_params(params) == {"CTL_RISE_SPD": 0.25}
