@@ -159,7 +159,9 @@ def test_the_same_mission_twice_in_lockstep_is_the_same_bit_for_bit(twice):
     for rid in ("1", "2", "3"):
         a, b = (tr["robots"][rid] for tr in traces)
         for track, values in (("truth", "xyz"), ("ekf", "xyz"), ("stage", "stage")):
-            n = sum(1 for t in a[track]["t"] if t <= end)
+            # before the last lock's tick, as for the CAN frames: an agent's goodbye status
+            # at its stop races the launcher (36.2 s in one run, 36.34 in the other)
+            n = sum(1 for t in a[track]["t"] if t < end)
             assert n > 10 and a[track]["t"][:n] == b[track]["t"][:n], (rid, track)
             assert a[track][values][:n] == b[track][values][:n], (rid, track)
         frames = [list(can.LogReader(o / "can" / f"robot{rid}.log")) for o in outs]
