@@ -32,7 +32,7 @@ def robot(start, heading, stages, lost=()):
         "truth": {"t": t.tolist(), "xyz": xyz.tolist()},
         # off the truth across the track, not along it: a diagonal robot's estimate
         # shifted along its own line hid under it (matplotlib 3.9 left 3 pixels)
-        "ekf": {"t": t[::2].tolist(), "xyz": (xyz[::2] + [0.7, -0.7, 0.7]).tolist()},
+        "ekf": {"t": t[::2].tolist(), "xyz": (xyz[::2] + np.array([0.7, -0.7, 0.7])).tolist()},
         "stage": {"t": t[::2][up].tolist(), "stage": stage[up].tolist()},
         "lost": [list(span) for span in lost],
     }
