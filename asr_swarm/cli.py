@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "mission": ("sim_bridge.mission.cli", "run every process of a mission and write its report"),
     "gcs": ("groundstation.cli", "the ground station: watch and command the swarm over MAVLink"),
     "key": ("asr_swarm.key", "make a mission key from a passphrase (MAVProxy can sign with it)"),
+    "credentials": ("asr_swarm.credentials", "a mesh role's credentials as files, for other tools"),
 }
 
 

@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seconds", type=float, default=60.0)
     args = p.parse_args(argv)
     exit_on_sigterm()
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = f"tls/127.0.0.1:{free_port()}"
     with Procs() as procs:
         start_swarm(procs, PAPER, range(1, 7), ep)
         with Mesh(ep, (T.AGENT_STATUS, T.TRUTH)) as mesh:

@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def run(duration: float, speedup: str) -> tuple[float, float]:
     cmd = [sys.executable, "-m", "asr_swarm", "sim", "--scenario", "scenarios/paper.toml"]
     cmd += ["--duration", str(duration), "--speedup", speedup, "--log-level", "WARNING"]
-    cmd += ["--listen", f"tcp/127.0.0.1:{free_port()}"]
+    cmd += ["--listen", f"tls/127.0.0.1:{free_port()}"]
     t0 = time.monotonic()
     p = subprocess.Popen(cmd, cwd=ROOT)
     _, status, usage = os.wait4(p.pid, 0)

@@ -145,7 +145,7 @@ def measure(n: int, seconds: float, tmp: Path) -> Row:
     path.write_text(scenario_text(f"capacity{n}", positions(n)))
     key = tmp / "mission.key"
     write_key(key)
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = f"tls/127.0.0.1:{free_port()}"
     with Procs() as procs:
         start_swarm(procs, path, range(1, n + 1), ep, key)
         with Mesh(ep, (T.AGENT_STATUS, T.SIM_STATS)) as mesh:

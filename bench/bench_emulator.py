@@ -21,6 +21,7 @@ from protocol import messages as m
 from protocol import topics as T
 from protocol.acoustic import Stage, Status, StatusFlag, encode
 from protocol.mission_key import default_key
+from protocol.transport.mesh_auth import MeshAuth
 from protocol.transport.zenoh_config import make_config
 from sim_bridge.mission.procs import free_port
 
@@ -33,7 +34,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         sc = Path(d) / "s2c.toml"
         sc.write_text(text)
-        ep = f"tcp/127.0.0.1:{free_port()}"
+        ep = f"tls/127.0.0.1:{free_port()}"
         cmd = [sys.executable, "-m", "asr_swarm"]
         quiet = ["--log-level", "WARNING"]
         sim = subprocess.Popen([*cmd, "sim", "--scenario", str(sc), "--listen", ep, *quiet])
@@ -42,7 +43,8 @@ def main() -> None:
             stdout=subprocess.PIPE,
             text=True,
         )
-        session = zenoh.open(make_config(connect=[ep]))
+        auth = MeshAuth(default_key(), "observer", tuple(range(1, 7)))
+        session = zenoh.open(make_config(connect=[ep], listen=[], auth=auth))
         ticks: list[tuple[float, m.Clock]] = []  # (wall on arrival, tick)
         session.declare_subscriber(
             T.CLOCK.key(),

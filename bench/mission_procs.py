@@ -28,7 +28,9 @@ from typing import IO, Any, Self
 
 from bench.baseline import HERE, ROOT, Tree
 from protocol import topics as T
+from protocol.mission_key import default_key
 from protocol.scenario import parse_scenario
+from protocol.transport.mesh_auth import MeshAuth
 from protocol.transport.zenoh_config import make_config
 from sim_bridge.mission.procs import stop_processes
 
@@ -131,10 +133,10 @@ def start_swarm(
     searching at once, no ground station, the mission ``key`` file if given, else the
     development key), all quiet but for warnings."""
     sc = str(scenario)
-    procs.start("sim", "--scenario", sc, "--listen", endpoint, "--speedup", "1", *QUIET)
-    emu = ("acoustic", "--scenario", sc, "--connect", endpoint, *QUIET)
-    procs.start(*emu, stdout=subprocess.DEVNULL)  # it prints its outcome counts on exit
     keys = ("--key", str(key)) if key else ()
+    procs.start("sim", "--scenario", sc, "--listen", endpoint, "--speedup", "1", *keys, *QUIET)
+    emu = ("acoustic", "--scenario", sc, "--connect", endpoint, *keys, *QUIET)
+    procs.start(*emu, stdout=subprocess.DEVNULL)  # it prints its outcome counts on exit
     for rid in ids:
         procs.start("agent", "--scenario", sc, "--id", str(rid), "--connect", endpoint,
                     "--gcs", "none", "--autostart", *keys, *QUIET)  # fmt: skip
@@ -145,10 +147,12 @@ class Mesh(_Closing):
     """A session on the mesh keeping every message of these topics with the wall time
     (``time.monotonic``) it arrived."""
 
-    def __init__(self, endpoint: str, topics: Iterable[T.Topic]) -> None:
+    def __init__(self, endpoint: str, topics: Iterable[T.Topic], key: bytes | None = None) -> None:
         import zenoh
 
-        self.session = zenoh.open(make_config(connect=[endpoint]))
+        # an observer: it hears every robot's topics (the development key unless given)
+        auth = MeshAuth(key or default_key(), "observer", tuple(range(1, 255)))
+        self.session = zenoh.open(make_config(connect=[endpoint], listen=[], auth=auth))
         self.got: dict[str, list[tuple[float, Any]]] = {}
         self.subs = []
         for topic in topics:

@@ -15,10 +15,10 @@ from firmware_py.search import METHODS, parse_method
 from protocol import params as P
 from protocol.errors import InputError
 from protocol.mavlink import AGENT_URL
-from protocol.mission_key import default_key, load_key
 from protocol.scenario import Scenario, load_scenario
 from protocol.shutdown import stop_on_signals
 from protocol.transport import zenoh_config
+from protocol.transport.mesh_auth import MeshAuth, agent_role
 
 SIM_GONE_EXIT = 3  # the sim's ticks stopped and --sim-loss surface ended the agent
 
@@ -64,7 +64,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
     a = parser.add_argument
     a("--scenario", required=True, metavar="FILE", help="scenario file (TOML)")
     a("--id", required=True, type=int, metavar="N", help="this robot's id in the scenario")
-    a("--key", metavar="FILE", help="mission key (32 bytes or 64 hex digits); default: dev key")
     a("--gcs", default=AGENT_URL, metavar="URL", help=f"MAVLink out (default {AGENT_URL}); none")
     a(
         "--method",
@@ -96,8 +95,9 @@ def run(args: argparse.Namespace) -> int:
     overrides = read_params(args.params) if args.params else {}
     if overrides:
         sc = with_params(sc, overrides, str(args.params))
-    key = load_key(args.key) if args.key else default_key()
-    cfg_z = zenoh_config.config_from_args(args)
+    key = zenoh_config.mission_key_from_args(args)
+    roster = tuple(r.id for r in sc.robots)
+    cfg_z = zenoh_config.config_from_args(args, MeshAuth(key, agent_role(args.id), roster))
     import can
 
     from firmware_py.agent import Agent
@@ -106,8 +106,6 @@ def run(args: argparse.Namespace) -> int:
     from protocol.transport.can_bus import describe, open_bus
 
     log = logging.getLogger("asr.agent")
-    if not args.key:
-        log.warning("no --key: using the public development key; commands are not secret")
     stop = threading.Event()
     stop_on_signals(stop)
     with contextlib.ExitStack() as opened:  # closed in reverse: the bus before the mesh
@@ -127,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
             except (OSError, ValueError) as exc:  # python-can: ValueError for a bad suffix
                 raise InputError(f"--can-log {args.can_log}: {exc}") from None
             opened.callback(can_log.stop)
-        bus = open_bus(args.id, session=session)
+        bus = open_bus(args.id, "fc", session=session)
         opened.callback(bus.shutdown)
         actions = {"hold": Action.HOLD, "surface": Action.SURFACE}
         agent = Agent(

@@ -163,9 +163,16 @@ ACOUSTIC_STATS = Topic(
     "launcher, gcs, report",
     "outcome counts per link",
 )
-CAN = Topic(
-    "can", "can/{id}", m.CanFrame, "any asr_zenoh Bus", "every Bus on the channel", "CAN bus"
-)
+# A robot's CAN bus, one key per direction, so that the mesh's access control can let the
+# flight controller (the agent) say only its side and the ESCs (the sim) only theirs.
+CAN_FC = Topic(
+    "can_fc", "can/{id}/fc", m.CanFrame, "agent (flight controller side)",
+    "the ESCs (sim), bus tools", "CAN frames the flight controller sends: set-points, heartbeat",
+)  # fmt: skip
+CAN_ESC = Topic(
+    "can_esc", "can/{id}/esc", m.CanFrame, "sim (ESC side)", "the agent, bus tools",
+    "CAN frames the ESCs send: status, heartbeat",
+)  # fmt: skip
 AGENT_STATUS = Topic(
     "agent_status",
     "agent/{id}/status",
@@ -198,10 +205,11 @@ TOPICS: tuple[Topic, ...] = (
     ACOUSTIC_TX,
     ACOUSTIC_RX,
     ACOUSTIC_STATS,
-    CAN,
+    CAN_FC,
+    CAN_ESC,
     AGENT_STATUS,
     SIM_STATS,
     FAULTS,
 )
 # What an agent may subscribe to: its sensors, the clock, its modem. Never truth.
-AGENT_READABLE = frozenset({IMU, DEPTH, INTENSITY, SONAR, FIX, CLOCK, ACOUSTIC_RX, CAN})
+AGENT_READABLE = frozenset({IMU, DEPTH, INTENSITY, SONAR, FIX, CLOCK, ACOUSTIC_RX, CAN_ESC})

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -81,15 +82,34 @@ def vcan_link(name: str) -> Iterator[str]:
             subprocess.run(["ip", "link", "delete", "dev", name], check=False, timeout=10)
 
 
-def truth_listener(endpoint: str) -> tuple[object, object, list]:
-    """A Zenoh session on ``endpoint`` gathering robot 1's truth samples into a list:
-    (session, subscriber, samples); close the session when done."""
+def mesh_endpoint() -> str:
+    """A free loopback endpoint for a process's mesh (TLS: the mesh is authenticated)."""
+    return f"tls/127.0.0.1:{free_port()}"
+
+
+def mesh_session(
+    endpoint: str, role: str = "observer", key: bytes | None = None, roster=range(1, 9)
+) -> Any:
+    """A Zenoh session joined to ``endpoint`` as ``role``, with the mission key ``key``
+    (default: the development key, what processes use without --key)."""
     import zenoh
 
-    from protocol import topics as T
+    from protocol.mission_key import default_key
+    from protocol.transport.mesh_auth import MeshAuth
     from protocol.transport.zenoh_config import make_config
 
-    session = zenoh.open(make_config(connect=[endpoint]))
+    auth = MeshAuth(default_key() if key is None else key, role, tuple(roster))
+    return zenoh.open(make_config(connect=[endpoint], listen=[], auth=auth))
+
+
+def truth_listener(endpoint: str, key_file: Path | None = None) -> tuple[object, object, list]:
+    """A Zenoh session on ``endpoint`` (with the mission key in ``key_file``, else the
+    development key) gathering robot 1's truth samples into a list: (session, subscriber,
+    samples); close the session when done."""
+    from protocol import topics as T
+    from protocol.mission_key import load_key
+
+    session = mesh_session(endpoint, key=None if key_file is None else load_key(key_file))
     seen: list = []
     sub = session.declare_subscriber(
         T.TRUTH.key(1), lambda s: seen.append(T.TRUTH.decode(s.payload.to_bytes()))

@@ -34,8 +34,9 @@ class CanBusError(InputError):
     """The configured (or found) CAN bus cannot be opened; the message says which."""
 
 
-def open_bus(robot_id: int, **zenoh_kwargs: Any) -> can.BusABC:
-    """The CAN bus of robot ``robot_id``, chosen as the module docstring says."""
+def open_bus(robot_id: int, side: str, **zenoh_kwargs: Any) -> can.BusABC:
+    """The CAN bus of robot ``robot_id``, chosen as the module docstring says, as its
+    ``side`` sees it (``fc``: the agent, ``esc``: the sim; ``asr_zenoh`` keeps them apart)."""
     if _configured():
         try:
             cfg = dict(can.util.load_config())
@@ -48,13 +49,13 @@ def open_bus(robot_id: int, **zenoh_kwargs: Any) -> can.BusABC:
             channel = channel.format(id=robot_id)
         cfg["channel"] = channel
         if cfg["interface"] == "asr_zenoh":
-            cfg.update(zenoh_kwargs)
+            cfg.update(zenoh_kwargs, side=side)
         return _bus(robot_id, **cfg)
     if Path(f"/sys/class/net/vcan{robot_id}").exists():
         return _bus(robot_id, interface="socketcan", channel=f"vcan{robot_id}")
     from protocol.transport.can_zenoh import ZenohBus
 
-    return ZenohBus(robot_id, **zenoh_kwargs)
+    return ZenohBus(robot_id, side=side, **zenoh_kwargs)
 
 
 def _bus(robot_id: int, **cfg: Any) -> can.BusABC:

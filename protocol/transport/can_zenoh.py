@@ -4,16 +4,22 @@ The fallback transport where the kernel has no vcan. Registered as the ``asr_zen
 interface through python-can's ``can.interface`` entry point, so any python-can tool
 works on it::
 
-    bus = can.Bus(interface="asr_zenoh", channel=3)            # robot 3's bus
-    python -m can.logger -i asr_zenoh -c 3 --bus-kwargs connect=tcp/127.0.0.1:7447
+    bus = can.Bus(interface="asr_zenoh", channel=3, side="fc")  # robot 3's, as its agent
+    python -m can.logger -i asr_zenoh -c 3 --bus-kwargs key=out/mission/mission.key
 
-The channel is the robot id; every Bus on a channel hears every other one on it, as on
-a wire (key ``asr/can/<id>``, message ``CanFrame``). A Bus never hears its own frames
-unless ``receive_own_messages=True``. Frames keep their order per sender (Zenoh keeps
-order per publisher; the publisher is reliable and blocks rather than drops when its
-queue is full). Counters: ``rejected`` (payloads that are not a valid frame, dropped),
-``lost`` (gaps in a sender's ``seq``), ``reordered`` (a ``seq`` at or below the last one
-seen), ``overflow`` (frames dropped, oldest first, because nobody read them).
+The channel is the robot id. A bus has two sides, each its own key (message ``CanFrame``),
+so that the mesh's access control can let each say only its own: ``fc``, the flight
+controller (the agent: ``asr/can/<id>/fc``), hears the ESCs; ``esc`` (the sim:
+``asr/can/<id>/esc``) hears the flight controller; ``monitor`` (a bus tool, the default)
+hears both and sends nothing. A Bus never hears its own frames unless
+``receive_own_messages=True``. Its own session joins the mesh as the side's role (``fc``
+as the robot's agent, ``esc`` as the sim, ``monitor`` as an observer) with the mission
+key ``key`` (a key file; the public development key if none). Frames keep their order
+per sender (Zenoh keeps order per publisher; the publisher is reliable and blocks rather
+than drops when its queue is full). Counters: ``rejected`` (payloads that are not a valid
+frame, dropped), ``lost`` (gaps in a sender's ``seq``), ``reordered`` (a ``seq`` at or
+below the last one seen), ``overflow`` (frames dropped, oldest first, because nobody read
+them).
 """
 
 from __future__ import annotations
@@ -31,8 +37,12 @@ import can
 import zenoh
 
 from protocol.messages import CanFrame
-from protocol.topics import CAN, MessageError
+from protocol.mission_key import default_key, load_key
+from protocol.topics import CAN_ESC, CAN_FC, MessageError
+from protocol.transport.mesh_auth import MeshAuth, agent_role
 from protocol.transport.zenoh_config import make_config
+
+SIDES = ("fc", "esc", "monitor")
 
 Endpoints = Sequence[str] | str | None
 
@@ -60,6 +70,10 @@ class ZenohBus(can.BusABC):
     """One robot's CAN bus on the Zenoh mesh.
 
     :param channel: the robot id (int, or a str of digits as the python-can tools give it).
+    :param side: ``fc`` (the agent's), ``esc`` (the sim's) or ``monitor`` (hears both,
+        sends nothing).
+    :param key: the mission key file its own session authenticates with (default: the
+        public development key).
     :param receive_own_messages: hear the frames this Bus sends, as socketcan can.
     :param zenoh_config: a json5 Zenoh config file (multicast scouting is forced off).
     :param connect: endpoints to connect to, a list or a comma-separated string; overrides
@@ -75,6 +89,8 @@ class ZenohBus(can.BusABC):
         channel: can.typechecking.Channel,
         can_filters: can.typechecking.CanFilters | None = None,
         receive_own_messages: bool = False,
+        side: str = "monitor",
+        key: str | os.PathLike[str] | None = None,
         zenoh_config: str | os.PathLike[str] | None = None,
         connect: Endpoints = None,
         listen: Endpoints = None,
@@ -83,6 +99,9 @@ class ZenohBus(can.BusABC):
         **kwargs: Any,  # python-can passes generic options (bitrate, single_handle, ...)
     ) -> None:
         self.channel = _robot_id(channel)
+        if side not in SIDES:
+            raise ValueError(f"asr_zenoh side must be one of {', '.join(SIDES)}, got {side!r}")
+        self.side = side
         self.receive_own_messages = receive_own_messages
         self._rejected: Counter[str] = Counter()
         self.lost = 0
@@ -95,10 +114,14 @@ class ZenohBus(can.BusABC):
         self._cond = threading.Condition()
         self._tx_lock = threading.Lock()
         self._closed = False
-        key = CAN.key(self.channel)
+        mine, theirs = {"fc": ([CAN_FC], [CAN_ESC]), "esc": ([CAN_ESC], [CAN_FC]),
+                        "monitor": ([], [CAN_FC, CAN_ESC])}[side]  # fmt: skip
         self._owns_session = session is None
         if session is None:
-            cfg = make_config(zenoh_config, connect=_endpoints(connect), listen=_endpoints(listen))
+            role = {"fc": agent_role(self.channel), "esc": "sim", "monitor": "observer"}[side]
+            auth = MeshAuth(load_key(key) if key else default_key(), role, (self.channel,))
+            cfg = make_config(zenoh_config, connect=_endpoints(connect),
+                              listen=_endpoints(listen), auth=auth)  # fmt: skip
             try:
                 session = zenoh.open(cfg)
             except Exception as exc:  # zenoh's own error type, e.g. the endpoint is taken
@@ -109,18 +132,22 @@ class ZenohBus(can.BusABC):
         else:
             where = "shared session"
         self.session: zenoh.Session = session
-        self.channel_info = f"asr_zenoh channel {self.channel} on {key} ({where})"
+        keys = ", ".join(t.key(self.channel) for t in mine) or "sends nothing"
+        self.channel_info = f"asr_zenoh channel {self.channel}, {side} side: {keys} ({where})"
+        self._pub = None
+        self._subs: list[Any] = []
         try:
-            self._pub = session.declare_publisher(
-                key,
-                congestion_control=zenoh.CongestionControl.BLOCK,
-                reliability=zenoh.Reliability.RELIABLE,
-                # the mesh's one priority: Zenoh keeps order only within a priority, and a
-                # tick's ESC frames must reach the agent before the tick does
-            )
-            self._sub = CAN.subscribe(
-                session, self._on_frame, robot_id=self.channel, rejected=self._rejected
-            )
+            for topic in mine:
+                self._pub = session.declare_publisher(
+                    topic.key(self.channel),
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                    reliability=zenoh.Reliability.RELIABLE,
+                    # the mesh's one priority: Zenoh keeps order only within a priority,
+                    # and a tick's ESC frames must reach the agent before the tick does
+                )
+            for topic in theirs:
+                self._subs.append(topic.subscribe(session, self._on_frame, robot_id=self.channel,
+                                                  rejected=self._rejected))  # fmt: skip
         except Exception:
             if self._owns_session:
                 session.close()
@@ -131,6 +158,11 @@ class ZenohBus(can.BusABC):
         """Publish one frame; blocks while Zenoh's queue is full (``timeout`` is not used)."""
         if self._closed:
             raise can.CanOperationError("asr_zenoh: bus is shut down")
+        if self._pub is None:
+            raise can.CanOperationError(
+                "asr_zenoh: a monitor bus sends nothing; side=fc sends as the robot's "
+                "flight controller, side=esc as its ESCs"
+            )
         with self._tx_lock:  # seq order is publish order
             frame = CanFrame(
                 sender=self._sender,
@@ -144,18 +176,18 @@ class ZenohBus(can.BusABC):
                 dlc=msg.dlc,
                 data=bytes(msg.data),
             )
-            self._pub.put(CAN.encode(frame))
+            self._pub.put(CAN_FC.encode(frame))  # either side's: one message type
+            if self.receive_own_messages:  # the other side's key: heard here, not off the mesh
+                self._on_frame(frame)
 
     @property
     def rejected(self) -> int:
         """Payloads that are not a valid frame: not a CanFrame, or refused by can.Message."""
-        return self._rejected[CAN.name]
+        return sum(self._rejected.values())
 
     def _on_frame(self, f: CanFrame) -> None:
-        # Runs on a Zenoh thread; ``CAN.subscribe`` counts a MessageError and drops it.
+        # Runs on a Zenoh thread; ``subscribe`` counts a MessageError and drops it.
         own = f.sender == self._sender
-        if own and not self.receive_own_messages:
-            return
         try:
             msg = can.Message(
                 timestamp=f.timestamp,
@@ -171,7 +203,7 @@ class ZenohBus(can.BusABC):
                 check=True,
             )
         except ValueError as exc:  # can.Message's own checks: a well-formed but invalid frame
-            raise MessageError(CAN.name, str(exc)) from None
+            raise MessageError(CAN_FC.name, str(exc)) from None
         with self._cond:
             last = self._last_seq.get(f.sender)
             if last is None or f.seq > last:
@@ -201,7 +233,9 @@ class ZenohBus(can.BusABC):
         with self._cond:
             self._closed = True
             self._cond.notify_all()
-        self._sub.undeclare()
-        self._pub.undeclare()
+        for sub in self._subs:
+            sub.undeclare()
+        if self._pub is not None:
+            self._pub.undeclare()
         if self._owns_session:
             self.session.close()

@@ -1,7 +1,11 @@
 """Zenoh session configuration shared by every process (DESIGN.md §5 and §8).
 
 Multicast scouting is always off, so nothing is ever sent to a multicast group on a real
-interface; every session is told the endpoint it connects to. Three modes:
+interface; every session is told the endpoint it connects to. Every process's session is
+authenticated (``protocol.transport.mesh_auth``): mutual TLS with its role's certificate,
+made from the mission key, and the mission's access-control policy; so its endpoints are
+``tls/``. Only a session with no links at all (a test's, in-process) goes without. Three
+modes:
 
 - ``peer`` (the default): TCP on loopback. Peers find each other through one well-known
   endpoint (the sim bridge listens on it by default) and Zenoh's gossip over the links
@@ -19,16 +23,19 @@ interface; every session is told the endpoint it connects to. Three modes:
 from __future__ import annotations
 
 import json
+import logging
 import os
 from collections.abc import Sequence
 from typing import Any
 
 from protocol.errors import InputError
+from protocol.mission_key import default_key, load_key
+from protocol.transport.mesh_auth import MeshAuth, acl, tls_section
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_ENDPOINT = "tls/127.0.0.1:7447"
 # Peers do not route for each other, so every peer also listens (on a free loopback port
 # unless told otherwise) and gossip tells the others where: the mesh is complete.
-EPHEMERAL_ENDPOINT = "tcp/127.0.0.1:0"
+EPHEMERAL_ENDPOINT = "tls/127.0.0.1:0"
 MODES = ("peer", "client", "router")
 DEFAULT_MODE = "peer"
 # A client started a little before its router still gets in (Zenoh retries the link at
@@ -49,12 +56,16 @@ def config_dict(
     connect: Sequence[str] = (DEFAULT_ENDPOINT,),
     listen: Sequence[str] = (),
     mode: str = DEFAULT_MODE,
+    auth: MeshAuth | None = None,
 ) -> dict[str, Any]:
-    """The project's Zenoh config as a plain dict (also the shape of a json5 file)."""
+    """The project's Zenoh config as a plain dict (also the shape of a json5 file); with
+    ``auth``, mutual TLS as that role and the mission's access control."""
     _check_mode(mode)
     for ep in (*connect, *listen):
         if "/" not in ep:
             raise ZenohConfigError(f"zenoh endpoint {ep!r} is not of the form proto/address")
+        if auth is not None:
+            check_endpoint(ep)
     if mode == "client" and not connect:
         raise ZenohConfigError("a zenoh client needs an endpoint to connect to (--connect)")
     d: dict[str, Any] = {
@@ -65,7 +76,25 @@ def config_dict(
     }
     if mode == "client":
         d["connect"]["timeout_ms"] = CLIENT_CONNECT_TIMEOUT_MS
+    if auth is not None:
+        d.update(auth_sections(auth))
     return d
+
+
+def check_endpoint(ep: str) -> None:
+    """ZenohConfigError unless ``ep`` is a TLS endpoint: the mesh takes no other."""
+    proto, _, rest = ep.partition("/")
+    if proto != "tls":
+        raise ZenohConfigError(f"zenoh endpoint {ep!r}: the mesh is authenticated (mutual "
+                               f"TLS), so it is tls/{rest.split('#')[0]}")  # fmt: skip
+
+
+def auth_sections(auth: MeshAuth) -> dict[str, Any]:
+    """The config sections that make a session ``auth.role`` on the mission's mesh."""
+    return {
+        "transport": {"link": {"tls": tls_section(auth.files())}},
+        "access_control": acl(auth.roster),
+    }
 
 
 def default_listen(mode: str, *, hub: bool = False) -> list[str]:
@@ -82,8 +111,10 @@ def make_config(
     connect: Sequence[str] | None = None,
     listen: Sequence[str] | None = None,
     mode: str | None = None,
+    auth: MeshAuth | None = None,
 ) -> Any:
-    """A ``zenoh.Config``: from a json5 file or from endpoints; multicast scouting off.
+    """A ``zenoh.Config``: from a json5 file or from endpoints; multicast scouting off;
+    with ``auth``, authenticated as its role (``auth_sections``, over a file's own).
 
     Endpoints and a mode given here override the file's. Without a file the mode is
     ``peer`` unless given; without endpoints the process connects to DEFAULT_ENDPOINT and
@@ -111,12 +142,23 @@ def make_config(
         file_mode = json.loads(cfg.get_json("mode"))
         if file_mode == "client" and json.loads(cfg.get_json("connect/timeout_ms")) is None:
             cfg.insert_json5("connect/timeout_ms", str(CLIENT_CONNECT_TIMEOUT_MS))
+        if auth is not None:
+            listening = json.loads(cfg.get_json("listen/endpoints"))
+            if not isinstance(listening, list):  # Zenoh's own, per mode: TCP on every address
+                listening = default_listen(file_mode or DEFAULT_MODE)
+                cfg.insert_json5("listen/endpoints", json.dumps(listening))
+            for ep in (*json.loads(cfg.get_json("connect/endpoints")), *listening):
+                check_endpoint(ep)
+            sections = auth_sections(auth)
+            cfg.insert_json5("transport/link/tls", json.dumps(sections["transport"]["link"]["tls"]))
+            cfg.insert_json5("access_control", json.dumps(sections["access_control"]))
         return cfg
     mode = DEFAULT_MODE if mode is None else mode
     d = config_dict(
         connect=(DEFAULT_ENDPOINT,) if connect is None else connect,
         listen=default_listen(mode) if listen is None else listen,
         mode=mode,
+        auth=auth,
     )
     try:
         return zenoh.Config.from_json5(json.dumps(d))
@@ -128,6 +170,12 @@ def add_arguments(parser: Any, *, hub: bool = False) -> None:
     """The Zenoh flags every process takes. A hub (the sim bridge) listens on the default
     endpoint; everyone else connects to it."""
     g = parser.add_argument_group("zenoh")
+    g.add_argument(
+        "--key",
+        metavar="FILE",
+        help="the mission key (32 bytes or 64 hex "
+        "digits): joins the authenticated mesh; default: the public dev key",
+    )
     connect_default = "none" if hub else DEFAULT_ENDPOINT
     listen_default = DEFAULT_ENDPOINT if hub else f"{EPHEMERAL_ENDPOINT} (a free port)"
     g.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh json5 config file")
@@ -151,8 +199,28 @@ def add_arguments(parser: Any, *, hub: bool = False) -> None:
     )
 
 
-def config_from_args(args: Any, *, hub: bool = False) -> Any:
-    """The ``zenoh.Config`` for parsed ``add_arguments`` flags."""
+def mode_of(args: Any) -> str:
+    """The mode a process started with these flags runs in: ``--mode``, else its config
+    file's, else the default."""
+    if args.mode is not None:
+        return str(args.mode)
+    if args.zenoh_config is not None:
+        return json.loads(make_config(args.zenoh_config).get_json("mode")) or DEFAULT_MODE
+    return DEFAULT_MODE
+
+
+def mission_key_from_args(args: Any) -> bytes:
+    """The ``--key`` file's mission key, or the public development key with a warning."""
+    if args.key:
+        return load_key(args.key)
+    logging.getLogger("asr.mesh").warning(
+        "no --key: the public development key; anyone on this host can join the mesh"
+    )
+    return default_key()
+
+
+def config_from_args(args: Any, auth: MeshAuth, *, hub: bool = False) -> Any:
+    """The ``zenoh.Config`` for parsed ``add_arguments`` flags, joining as ``auth.role``."""
     connect, listen, mode = args.connect, args.listen, args.mode
     if args.zenoh_config is None:
         mode = DEFAULT_MODE if mode is None else mode
@@ -160,7 +228,7 @@ def config_from_args(args: Any, *, hub: bool = False) -> Any:
             connect = [] if hub else [DEFAULT_ENDPOINT]
         if listen is None:
             listen = default_listen(mode, hub=hub)
-    return make_config(args.zenoh_config, connect=connect, listen=listen, mode=mode)
+    return make_config(args.zenoh_config, connect=connect, listen=listen, mode=mode, auth=auth)
 
 
 def open_session(cfg: Any) -> Any:

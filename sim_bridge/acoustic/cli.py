@@ -11,6 +11,7 @@ from protocol.errors import InputError
 from protocol.scenario import load_scenario
 from protocol.shutdown import stop_on_signals
 from protocol.transport import zenoh_config
+from protocol.transport.mesh_auth import MeshAuth
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -25,7 +26,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run until SIGINT/SIGTERM or the duration; print the outcome counts on exit."""
     sc = load_scenario(args.scenario)
-    cfg = zenoh_config.config_from_args(args)
+    key = zenoh_config.mission_key_from_args(args)
+    cfg = zenoh_config.config_from_args(
+        args, MeshAuth(key, "acoustic", tuple(r.id for r in sc.robots))
+    )
     if not args.duration > 0:
         raise InputError("--duration must be positive")
     from sim_bridge.acoustic.channel import AcousticChannel

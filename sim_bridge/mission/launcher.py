@@ -29,6 +29,7 @@ from protocol import messages as m
 from protocol import topics as T
 from protocol.mission_key import load_key, write_passphrase_key
 from protocol.scenario import LAUNCHER_FAULTS, Scenario
+from protocol.transport.mesh_auth import MeshAuth
 from protocol.transport.zenoh_config import make_config, open_session
 from sim_bridge.mission.faults import Action, Injector, schedule
 from sim_bridge.mission.procs import free_port, stop_processes
@@ -83,7 +84,7 @@ class Mission:
         self.watch = Watch(sc, load_key(key_path))
         self.procs: dict[str, subprocess.Popen] = {}
         self.robots = {r.id: RobotFacts() for r in sc.robots}
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.endpoint = f"tls/127.0.0.1:{free_port()}"
         self.mav_port = free_port(socket.SOCK_DGRAM)
         self.actions = schedule(sc.faults)
         self.faults: list[dict[str, Any]] = []  # what was done, for the report
@@ -119,13 +120,13 @@ class Mission:
         the acoustic emulator; once the emulator is up (so that it hears the agents' first
         frames: the lockstep sim waits for the agents, not for it), the agents."""
         sc, ep, key = str(self.path), self.endpoint, str(self.key_path)
-        sim = ["sim", "--scenario", sc, "--listen", ep, "--speedup", self.speedup]
+        sim = ["sim", "--scenario", sc, "--listen", ep, "--speedup", self.speedup, "--key", key]
         self._start("sim", *sim, *(["--lockstep"] if self.lockstep else []))
         self._wait_until(lambda: self.watch.clock_heard, "sim", "sim", stop)
         self._start("gcs", "gcs", "--listen", f"udpin:127.0.0.1:{self.mav_port}", "--key", key,
                     "--headless", "--tlog", str(self.out / "mission.tlog"),
                     "--report", str(self.out / "gcs"))  # fmt: skip
-        self._start("acoustic", "acoustic", "--scenario", sc, "--connect", ep)
+        self._start("acoustic", "acoustic", "--scenario", sc, "--connect", ep, "--key", key)
         self._wait_until(
             lambda: self.watch.acoustic is not None, "acoustic", "acoustic emulator", stop
         )
@@ -216,7 +217,8 @@ class Mission:
     def run(self, stop: threading.Event, progress: Callable[[Watch], None] | None = None) -> dict:
         wall0 = time.monotonic()
         # the sim is not listening yet: try again every 50 ms, not at Zenoh's 1, 2, 4 s
-        session = open_session(make_config(connect=[self.endpoint + RETRY_SOON]))
+        auth = MeshAuth(self.watch.key, "launcher", tuple(self.robots))
+        session = open_session(make_config(connect=[self.endpoint + RETRY_SOON], auth=auth))
         subs = _subscribe(session, self.watch)
         w = self.watch
         try:

@@ -11,6 +11,7 @@ from protocol.errors import InputError
 from protocol.scenario import load_scenario
 from protocol.shutdown import stop_on_signals
 from protocol.transport import zenoh_config
+from protocol.transport.mesh_auth import MeshAuth
 
 
 def _speedup(text: str) -> float:
@@ -53,7 +54,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the bridge until the duration is over or SIGINT/SIGTERM."""
     sc = load_scenario(args.scenario)
-    cfg = zenoh_config.config_from_args(args, hub=True)
+    # routing for clients, the sim speaks for them too: it is the router (mesh_auth.py)
+    role = "router" if zenoh_config.mode_of(args) == "router" else "sim"
+    auth = MeshAuth(zenoh_config.mission_key_from_args(args), role, tuple(r.id for r in sc.robots))
+    cfg = zenoh_config.config_from_args(args, auth, hub=True)
     if args.physics_hz < 200 or args.physics_hz < args.tick_hz:
         raise InputError("--physics-hz must be at least 200 and at least --tick-hz")
     from protocol.transport.can_bus import describe, open_bus
@@ -65,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     buses = {}
     try:
         for r in sc.robots:
-            buses[r.id] = open_bus(r.id, session=session)
+            buses[r.id] = open_bus(r.id, "esc", session=session)
         log = logging.getLogger("asr.sim")
         log.info("scenario %s: %d robots; CAN %s", sc.name, len(sc.robots),
                  describe(next(iter(buses.values()))))  # fmt: skip

@@ -1,4 +1,6 @@
-"""The asr_zenoh python-can interface: between processes, with python-can's own tools."""
+"""The asr_zenoh python-can interface: between processes, with python-can's own tools. A
+bus has two sides on two keys (the flight controller's and the ESCs'), and a monitor
+that hears both."""
 
 import json
 import os
@@ -16,7 +18,7 @@ import can
 import can.util
 import pytest
 import zenoh
-from helpers import ROOT, free_port
+from helpers import ROOT, mesh_endpoint
 
 from protocol import topics as T
 from protocol.messages import CanFrame
@@ -28,7 +30,7 @@ PROBE, ACK = 0x7FF, 0x7FE  # handshake ids: frames sent before the link is up ar
 GARBAGE = [
     b"",
     b"\xc1not msgpack",
-    T.CAN.encode(CanFrame(1, 0, 0.0, 5, False, False, False, False, 9, bytes(9))),
+    T.CAN_FC.encode(CanFrame(1, 0, 0.0, 5, False, False, False, False, 9, bytes(9))),
 ]
 
 
@@ -90,7 +92,7 @@ RECEIVER = r"""
 import json, struct, sys, time
 import can
 ep, n, senders, garbage = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
-bus = can.Bus(interface="asr_zenoh", channel="1", listen=ep, connect="")
+bus = can.Bus(interface="asr_zenoh", channel="1", side="esc", listen=ep, connect="")
 print("ready", flush=True)
 deadline = time.monotonic() + 20
 expected = [0] * senders
@@ -123,7 +125,7 @@ bus.shutdown()
 
 
 def test_10k_frames_between_two_processes_in_order_none_lost():
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = mesh_endpoint()
     proc = subprocess.Popen(
         [sys.executable, "-c", RECEIVER, ep, str(N_FRAMES), "2", str(len(GARBAGE))],
         stdout=subprocess.PIPE,
@@ -136,8 +138,8 @@ def test_10k_frames_between_two_processes_in_order_none_lost():
     a = b = None
     try:
         assert _line(lines, deadline) == "ready\n"
-        a = ZenohBus(1, connect=ep)
-        b = ZenohBus("1", session=a.session)  # a second sender on the same session
+        a = ZenohBus(1, side="fc", connect=ep)
+        b = ZenohBus("1", side="fc", session=a.session)  # a second sender on the session
         _handshake(a, deadline)
         t0 = time.monotonic()
         for i in range(N_FRAMES // 2):
@@ -146,7 +148,8 @@ def test_10k_frames_between_two_processes_in_order_none_lost():
             if i in (10, 2000, 4000):
                 # blocking like the bus's own puts: a dropped one would not be counted
                 bad = GARBAGE[(10, 2000, 4000).index(i)]
-                a.session.put(T.CAN.key(1), bad, congestion_control=zenoh.CongestionControl.BLOCK)
+                a.session.put(T.CAN_FC.key(1), bad,
+                              congestion_control=zenoh.CongestionControl.BLOCK)  # fmt: skip
         sent_s = time.monotonic() - t0
         report = json.loads(_line(lines, deadline) or "null")
         assert report is not None, "receiver gave no report"
@@ -155,15 +158,13 @@ def test_10k_frames_between_two_processes_in_order_none_lost():
         assert report["lost"] == report["reordered"] == report["overflow"] == 0
         assert report["rejected"] == len(GARBAGE)
         assert 0 <= report["max_age_s"] < 5  # timestamps are the sender's time.time()
-        # Each sender hears the other one and the receiver's answers, never itself.
+        # A flight controller hears the ESCs' side only: the receiver's answers, not its
+        # own frames nor another sender's on its side (nor the garbage there)
         heard_by_a = []
-        while (msg := a.recv(0.5)) is not None:  # b's frames reach a on a Zenoh thread
+        while (msg := a.recv(0.5)) is not None:
             heard_by_a.append(msg)
-        assert heard_by_a and all(m.arbitration_id == ACK or m.data[0] == 1 for m in heard_by_a), (
-            "a heard its own frames"
-        )
-        assert sum(m.arbitration_id != ACK for m in heard_by_a) == N_FRAMES // 2
-        assert a.rejected == len(GARBAGE) and a.lost == 0  # garbage is local too: counted
+        assert all(m.arbitration_id == ACK for m in heard_by_a)
+        assert a.rejected == 0 and a.lost == 0
         print(
             f"\nasr_zenoh: {N_FRAMES} frames sent in {sent_s:.3f} s, received in "
             f"{report['seconds']:.3f} s: {N_FRAMES / report['seconds']:.0f} frames/s"
@@ -181,11 +182,11 @@ def test_garbage_on_the_can_key_is_counted_not_raised():
     from protocol.transport.zenoh_config import make_config
 
     session = zenoh.open(make_config(connect=[], listen=[]))
-    bus = ZenohBus(1, session=session)
-    other = ZenohBus(1, session=session)
+    bus = ZenohBus(1, side="esc", session=session)
+    other = ZenohBus(1, side="fc", session=session)
     try:
         for payload in GARBAGE:
-            session.put(T.CAN.key(1), payload)
+            session.put(T.CAN_FC.key(1), payload)
         other.send(can.Message(arbitration_id=0x42, is_extended_id=False, data=b"ok"))
         msg = bus.recv(2.0)
         assert msg is not None and bytes(msg.data) == b"ok"
@@ -202,8 +203,8 @@ def test_receive_own_messages_and_shutdown():
     from protocol.transport.zenoh_config import make_config
 
     session = zenoh.open(make_config(connect=[], listen=[]))
-    echo = ZenohBus(2, session=session, receive_own_messages=True)
-    deaf = ZenohBus(2, session=session)
+    echo = ZenohBus(2, side="fc", session=session, receive_own_messages=True)
+    deaf = ZenohBus(2, side="esc", session=session)
     try:
         t = time.time()
         echo.send(can.Message(arbitration_id=0x10, is_extended_id=False, data=b"\x01"))
@@ -227,13 +228,37 @@ def test_receive_own_messages_and_shutdown():
         echo.recv(0.0)
 
 
-def test_bad_channel_and_taken_endpoint():
+def test_a_monitor_hears_both_sides_and_sends_nothing():
+    import zenoh
+
+    from protocol.transport.zenoh_config import make_config
+
+    session = zenoh.open(make_config(connect=[], listen=[]))
+    fc, esc = ZenohBus(3, side="fc", session=session), ZenohBus(3, side="esc", session=session)
+    monitor = ZenohBus(3, session=session)
+    try:
+        assert monitor.side == "monitor"
+        fc.send(can.Message(arbitration_id=0x113, is_extended_id=False))
+        esc.send(can.Message(arbitration_id=0x123, is_extended_id=False))
+        got = {monitor.recv(2.0).arbitration_id, monitor.recv(2.0).arbitration_id}
+        assert got == {0x113, 0x123}
+        with pytest.raises(can.CanOperationError, match="side=fc sends as the robot's flight"):
+            monitor.send(can.Message(arbitration_id=1, is_extended_id=False))
+    finally:
+        for bus in (monitor, esc, fc):
+            bus.shutdown()
+        session.close()
+
+
+def test_bad_channel_side_and_taken_endpoint():
     with pytest.raises(ValueError, match="robot id"):
         can.Bus(interface="asr_zenoh", channel="vcan0", connect="", ignore_config=True)
+    with pytest.raises(ValueError, match="side must be one of fc, esc, monitor"):
+        ZenohBus(1, side="ecu", connect="")
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         s.listen()
-        ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+        ep = f"tls/127.0.0.1:{s.getsockname()[1]}"
         with pytest.raises(can.CanInitializationError, match="cannot open Zenoh"):
             ZenohBus(1, connect="", listen=ep)
 
@@ -251,7 +276,8 @@ def _logger(tmp_path, mode: str, ep: str) -> subprocess.Popen:
         env |= {"CAN_INTERFACE": "asr_zenoh", "CAN_CONFIG": json.dumps({"connect": ep})}
     else:  # a can.conf file naming a json5 Zenoh config
         zcfg = tmp_path / "zenoh.json5"
-        zcfg.write_text(json.dumps({"mode": "peer", "connect": {"endpoints": [ep]}}))
+        zcfg.write_text(json.dumps({"mode": "peer", "connect": {"endpoints": [ep]},
+                                    "listen": {"endpoints": []}}))  # fmt: skip
         (tmp_path / "can.conf").write_text(
             f"[default]\ninterface = asr_zenoh\nzenoh_config = {zcfg}\n"
         )
@@ -266,8 +292,8 @@ def _logger(tmp_path, mode: str, ep: str) -> subprocess.Popen:
 
 @pytest.mark.parametrize("mode", ["bus_kwargs", "env", "can_conf"])
 def test_python_can_logger_prints_frames_from_another_process(tmp_path, mode):
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    bus = ZenohBus(1, listen=ep, connect="")
+    ep = mesh_endpoint()
+    bus = ZenohBus(1, side="fc", listen=ep, connect="")
     proc = _logger(tmp_path, mode, ep)
     lines = _lines(proc)
     out: list[str] = []
@@ -315,10 +341,10 @@ def test_open_bus_defaults_to_asr_zenoh_without_vcan(no_can_config):
     robot = 217
     if Path(f"/sys/class/net/vcan{robot}").exists():
         pytest.skip(f"vcan{robot} exists here")
-    bus = open_bus(robot, connect="", listen="")
+    bus = open_bus(robot, "fc", connect="", listen="")
     try:
         assert isinstance(bus, ZenohBus) and bus.channel == robot
-        assert describe(bus).startswith("ZenohBus: asr_zenoh channel 217 on asr/can/217")
+        assert describe(bus).startswith("ZenohBus: asr_zenoh channel 217, fc side: asr/can/217/fc")
     finally:
         bus.shutdown()
 
@@ -326,18 +352,18 @@ def test_open_bus_defaults_to_asr_zenoh_without_vcan(no_can_config):
 def test_open_bus_names_a_configured_bus_it_cannot_open(no_can_config):
     no_can_config.setenv("CAN_INTERFACE", "bogus")
     with pytest.raises(CanBusError, match=r'CAN configuration: .*"bogus"'):
-        open_bus(1)
+        open_bus(1, "fc")
     # no such device (or, without kernel CAN, no such address family): either way, named
     no_can_config.setenv("CAN_INTERFACE", "socketcan")
     no_can_config.setenv("CAN_CHANNEL", "nosuchcan{id}")
     with pytest.raises(CanBusError, match=r"robot 1 \(interface socketcan, channel nosuchcan1\)"):
-        open_bus(1)
+        open_bus(1, "fc")
 
 
 def test_open_bus_uses_the_configured_interface(no_can_config):
     no_can_config.setenv("CAN_INTERFACE", "virtual")
     no_can_config.setenv("CAN_CHANNEL", "robot{id}")
-    bus = open_bus(5, connect="tcp/127.0.0.1:1")  # zenoh kwargs do not apply to virtual
+    bus = open_bus(5, "fc", connect="tls/127.0.0.1:1")  # zenoh kwargs do not apply to virtual
     try:
         assert type(bus).__name__ == "VirtualBus" and bus.channel_id == "robot5"
     finally:
@@ -352,8 +378,9 @@ def test_open_bus_configured_asr_zenoh_takes_the_robot_id_and_session(no_can_con
     no_can_config.setenv("CAN_INTERFACE", "asr_zenoh")
     session = zenoh.open(make_config(connect=[], listen=[]))
     try:
-        bus = open_bus(4, session=session)
+        bus = open_bus(4, "esc", session=session)
         assert isinstance(bus, ZenohBus) and bus.channel == 4 and bus.session is session
+        assert bus.side == "esc"
         bus.shutdown()
     finally:
         session.close()

@@ -8,11 +8,13 @@ from collections import Counter
 
 import msgspec
 import pytest
-from helpers import free_port
+from helpers import mesh_endpoint, mesh_session
 
 from protocol import messages as m
 from protocol import topics as T
+from protocol.mission_key import default_key
 from protocol.scenario import KillAgent
+from protocol.transport.mesh_auth import MeshAuth
 from protocol.transport.zenoh_config import ZenohConfigError, config_dict, make_config
 
 SAMPLES: dict[type, msgspec.Struct] = {
@@ -103,10 +105,13 @@ def test_garbage_raises_only_message_error(topic):
             assert exc.topic == topic.name
 
 
+SIM = MeshAuth(default_key(), "sim", (1, 2, 3))
+
+
 def test_config_has_multicast_scouting_off():
     d = config_dict()
     assert d["scouting"]["multicast"]["enabled"] is False
-    assert d["connect"]["endpoints"] == ["tcp/127.0.0.1:7447"]
+    assert d["connect"]["endpoints"] == ["tls/127.0.0.1:7447"]
     with pytest.raises(ZenohConfigError, match="proto/address"):
         config_dict(connect=["127.0.0.1:7447"])
 
@@ -126,9 +131,9 @@ def test_config_file_keeps_multicast_off(tmp_path):
 def test_two_sessions_exchange_a_typed_message_on_loopback():
     import zenoh
 
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    hub = zenoh.open(make_config(connect=[], listen=[ep]))
-    peer = zenoh.open(make_config(connect=[ep]))
+    ep = mesh_endpoint()
+    hub = zenoh.open(make_config(connect=[], listen=[ep], auth=SIM))
+    peer = mesh_session(ep)
     try:
         got: list[m.Intensity] = []
         peer.declare_subscriber(
@@ -153,9 +158,9 @@ def test_subscribe_delivers_good_messages_and_counts_bad_bytes_on_loopback():
             raise T.MessageError("depth", "above the surface")
         got.append(msg)
 
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    hub = zenoh.open(make_config(connect=[], listen=[ep]))
-    peer = zenoh.open(make_config(connect=[ep]))
+    ep = mesh_endpoint()
+    hub = zenoh.open(make_config(connect=[], listen=[ep], auth=SIM))
+    peer = mesh_session(ep)
     try:
         got: list[m.Depth] = []
         every: list[m.Depth] = []

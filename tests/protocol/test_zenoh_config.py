@@ -10,6 +10,8 @@ import time
 import pytest
 from helpers import free_port
 
+from protocol.mission_key import default_key
+from protocol.transport.mesh_auth import MeshAuth
 from protocol.transport.zenoh_config import (
     CLIENT_CONNECT_TIMEOUT_MS,
     DEFAULT_ENDPOINT,
@@ -26,6 +28,13 @@ def parse(*argv: str, hub: bool = False) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="asr-swarm x")
     add_arguments(p, hub=hub)
     return p.parse_args(list(argv))
+
+
+AUTH = MeshAuth(default_key(), "observer", (1, 2))
+
+
+def cfa(args: argparse.Namespace, hub: bool = False):
+    return config_from_args(args, AUTH, hub=hub)
 
 
 def get(cfg, key: str):
@@ -54,74 +63,72 @@ def test_a_bad_mode_is_rejected_by_the_functions_too():
 
 
 def test_default_is_the_peer_on_loopback_as_before():
-    cfg = config_from_args(parse())
+    cfg = cfa(parse())
     assert get(cfg, "mode") == "peer"
     assert get(cfg, "connect/endpoints") == [DEFAULT_ENDPOINT]
     assert get(cfg, "listen/endpoints") == [EPHEMERAL_ENDPOINT]
     assert get(cfg, "scouting/multicast/enabled") is False
-    hub = config_from_args(parse(hub=True), hub=True)
+    hub = cfa(parse(hub=True), hub=True)
     assert get(hub, "mode") == "peer"
     assert get(hub, "connect/endpoints") == []
     assert get(hub, "listen/endpoints") == [DEFAULT_ENDPOINT]
 
 
 def test_a_client_listens_nowhere_and_waits_for_its_router():
-    d = config_dict(connect=["tcp/10.0.0.1:7447"], mode="client")
+    d = config_dict(connect=["tls/10.0.0.1:7447"], mode="client")
     assert d["listen"]["endpoints"] == []
     assert d["connect"]["timeout_ms"] == CLIENT_CONNECT_TIMEOUT_MS
     assert d["scouting"]["multicast"]["enabled"] is False
-    cfg = config_from_args(parse("--mode", "client", "--connect", "tcp/10.0.0.1:7447"))
+    cfg = cfa(parse("--mode", "client", "--connect", "tls/10.0.0.1:7447"))
     assert get(cfg, "mode") == "client"
-    assert get(cfg, "connect/endpoints") == ["tcp/10.0.0.1:7447"]
+    assert get(cfg, "connect/endpoints") == ["tls/10.0.0.1:7447"]
     assert get(cfg, "listen/endpoints") == []
     assert get(cfg, "connect/timeout_ms") == CLIENT_CONNECT_TIMEOUT_MS
     # without --connect a client goes to the default endpoint, like a peer
-    assert get(config_from_args(parse("--mode", "client")), "connect/endpoints") == [
-        DEFAULT_ENDPOINT
-    ]
+    assert get(cfa(parse("--mode", "client")), "connect/endpoints") == [DEFAULT_ENDPOINT]
     # told to listen, it does
-    told = config_from_args(parse("--mode", "client", "--listen", "tcp/10.0.0.2:7000"))
-    assert get(told, "listen/endpoints") == ["tcp/10.0.0.2:7000"]
+    told = cfa(parse("--mode", "client", "--listen", "tls/10.0.0.2:7000"))
+    assert get(told, "listen/endpoints") == ["tls/10.0.0.2:7000"]
     assert "timeout_ms" not in config_dict(mode="peer")["connect"]
 
 
 def test_a_client_hub_needs_an_endpoint():
     with pytest.raises(ZenohConfigError, match="needs an endpoint"):
-        config_from_args(parse("--mode", "client", hub=True), hub=True)
-    cfg = config_from_args(parse("--mode", "client", "--connect", "tcp/10.0.0.1:7447", hub=True),
+        cfa(parse("--mode", "client", hub=True), hub=True)
+    cfg = cfa(parse("--mode", "client", "--connect", "tls/10.0.0.1:7447", hub=True),
                            hub=True)  # fmt: skip
     assert get(cfg, "listen/endpoints") == []
 
 
 def test_a_router_hub_listens_where_the_peer_hub_does():
-    cfg = config_from_args(parse("--mode", "router", hub=True), hub=True)
+    cfg = cfa(parse("--mode", "router", hub=True), hub=True)
     assert get(cfg, "mode") == "router"
     assert get(cfg, "listen/endpoints") == [DEFAULT_ENDPOINT]
     assert get(cfg, "connect/endpoints") == []
     assert get(cfg, "scouting/multicast/enabled") is False
-    two = config_from_args(parse("--mode", "router", "--listen", "tcp/127.0.0.1:7447",
-                                 "--listen", "tcp/10.0.0.1:7447", hub=True), hub=True)  # fmt: skip
-    assert get(two, "listen/endpoints") == ["tcp/127.0.0.1:7447", "tcp/10.0.0.1:7447"]
+    two = cfa(parse("--mode", "router", "--listen", "tls/127.0.0.1:7447",
+                                 "--listen", "tls/10.0.0.1:7447", hub=True), hub=True)  # fmt: skip
+    assert get(two, "listen/endpoints") == ["tls/127.0.0.1:7447", "tls/10.0.0.1:7447"]
 
 
 def test_the_flag_overrides_the_files_mode_only_when_given(tmp_path):
     f = tmp_path / "z.json5"
     f.write_text(
-        '{ mode: "client", connect: { endpoints: ["tcp/10.0.0.1:7447"] },'
+        '{ mode: "client", connect: { endpoints: ["tls/10.0.0.1:7447"] },'
         " scouting: { multicast: { enabled: true } } }"
     )
-    cfg = config_from_args(parse("--zenoh-config", str(f)))
+    cfg = cfa(parse("--zenoh-config", str(f)))
     assert get(cfg, "mode") == "client"  # the file's
-    assert get(cfg, "connect/endpoints") == ["tcp/10.0.0.1:7447"]
+    assert get(cfg, "connect/endpoints") == ["tls/10.0.0.1:7447"]
     assert get(cfg, "connect/timeout_ms") == CLIENT_CONNECT_TIMEOUT_MS  # file gave none
     assert get(cfg, "scouting/multicast/enabled") is False
-    cfg = config_from_args(parse("--zenoh-config", str(f), "--mode", "router"))
+    cfg = cfa(parse("--zenoh-config", str(f), "--mode", "router"))
     assert get(cfg, "mode") == "router"
-    assert get(cfg, "connect/endpoints") == ["tcp/10.0.0.1:7447"]  # the rest is the file's
+    assert get(cfg, "connect/endpoints") == ["tls/10.0.0.1:7447"]  # the rest is the file's
     assert get(cfg, "scouting/multicast/enabled") is False
     own = tmp_path / "own.json5"
-    own.write_text('{ connect: { endpoints: ["tcp/10.0.0.1:7447"], timeout_ms: 500 } }')
-    cfg = config_from_args(parse("--zenoh-config", str(own), "--mode", "client"))
+    own.write_text('{ connect: { endpoints: ["tls/10.0.0.1:7447"], timeout_ms: 500 } }')
+    cfg = cfa(parse("--zenoh-config", str(own), "--mode", "client"))
     assert get(cfg, "mode") == "client"
     assert get(cfg, "connect/timeout_ms") == 500  # the file's own wait is kept
     plain = tmp_path / "plain.json5"
@@ -129,18 +136,22 @@ def test_the_flag_overrides_the_files_mode_only_when_given(tmp_path):
     assert get(make_config(plain), "mode") is None  # Zenoh's default: a peer
 
 
+def role(name: str) -> MeshAuth:
+    return MeshAuth(default_key(), name, (1, 2))
+
+
 def test_clients_talk_through_a_router_and_a_late_router_is_waited_for():
     import zenoh
 
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = f"tls/127.0.0.1:{free_port()}"
     routers: list = []
     up = threading.Timer(0.3, lambda: routers.append(zenoh.open(make_config(
-        connect=[], listen=[ep], mode="router"))))  # fmt: skip
+        connect=[], listen=[ep], mode="router", auth=role("router")))))  # fmt: skip
     up.start()
     t0 = time.monotonic()
-    a = zenoh.open(make_config(connect=[ep], mode="client"))  # before the router is up
+    a = zenoh.open(make_config(connect=[ep], mode="client", auth=role("launcher")))  # first
     waited = time.monotonic() - t0
-    b = zenoh.open(make_config(connect=[ep], mode="client"))
+    b = zenoh.open(make_config(connect=[ep], mode="client", auth=role("observer")))
     try:
         assert waited >= 0.3
         got: list[bytes] = []
@@ -157,3 +168,19 @@ def test_clients_talk_through_a_router_and_a_late_router_is_waited_for():
         up.join()
         for r in routers:
             r.close()
+
+
+def test_the_authenticated_mesh_takes_only_tls_endpoints():
+    with pytest.raises(ZenohConfigError, match=r"'tcp/127.0.0.1:7447': the mesh is authenticated"
+                       r" \(mutual TLS\), so it is tls/127.0.0.1:7447"):  # fmt: skip
+        cfa(parse("--connect", "tcp/127.0.0.1:7447"))
+
+
+def test_a_files_zenoh_default_listen_becomes_ours(tmp_path):
+    # Zenoh's own default is TCP on every address, per mode: not for this mesh
+    f = tmp_path / "z.json5"
+    f.write_text('{ mode: "peer" }')
+    cfg = cfa(parse("--zenoh-config", str(f)))
+    assert get(cfg, "listen/endpoints") == [EPHEMERAL_ENDPOINT]
+    assert get(cfg, "transport/link/tls/enable_mtls") is True
+    assert get(cfg, "access_control/enabled") is True

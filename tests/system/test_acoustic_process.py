@@ -8,15 +8,13 @@ import sys
 import time
 
 import pytest
-import zenoh
-from helpers import free_port, small_scenario
+from helpers import mesh_endpoint, mesh_session, small_scenario
 
 from protocol import messages as m
 from protocol import topics as T
 from protocol.acoustic import Stage, Status, StatusFlag, decode, encode
 from protocol.mission_key import default_key
 from protocol.scenario import parse_scenario
-from protocol.transport.zenoh_config import make_config
 from sim_bridge.acoustic.profiles import profile_for
 from sim_bridge.world.water import sound_speed_mackenzie
 
@@ -31,7 +29,7 @@ TWO = small_scenario(
 def running(tmp_path):
     sc = tmp_path / "two.toml"
     sc.write_text(TWO)
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = mesh_endpoint()
     cmd = [sys.executable, "-m", "asr_swarm"]
     sim = subprocess.Popen(
         [*cmd, "sim", "--scenario", str(sc), "--listen", ep, "--duration", "60"],
@@ -45,8 +43,9 @@ def running(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
-    session = zenoh.open(make_config(connect=[ep]))
-    yield session, emu
+    session, modem1 = mesh_session(ep), mesh_session(ep, "agent-1")  # robot 1's modem
+    yield session, modem1, emu
+    modem1.close()
     session.close()
     for p in (emu, sim):
         if p.poll() is None:
@@ -55,7 +54,7 @@ def running(tmp_path):
 
 
 def test_a_frame_arrives_after_range_over_c_plus_airtime(running):
-    session, emu = running
+    session, modem1, emu = running
     ticks: queue.SimpleQueue = queue.SimpleQueue()
     rx: queue.SimpleQueue = queue.SimpleQueue()
     session.declare_subscriber(
@@ -64,7 +63,7 @@ def test_a_frame_arrives_after_range_over_c_plus_airtime(running):
     session.declare_subscriber(
         T.ACOUSTIC_RX.key(2), lambda s: rx.put(T.ACOUSTIC_RX.decode(s.payload.to_bytes()))
     )
-    tx = session.declare_publisher(T.ACOUSTIC_TX.key(1))
+    tx = modem1.declare_publisher(T.ACOUSTIC_TX.key(1))
     stats: list = []
     session.declare_subscriber(
         T.ACOUSTIC_STATS.key(),

@@ -13,6 +13,7 @@ from helpers import (
     ONE_ROBOT,
     Processes,
     free_port,
+    mesh_endpoint,
     robots_toml,
     small_scenario,
     truth_listener,
@@ -36,7 +37,7 @@ def procs():
 def test_agent_reaches_a_goal_in_lockstep(tmp_path, procs):
     sc = tmp_path / "one.toml"
     sc.write_text(ONE_ROBOT)
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = mesh_endpoint()
     goal = np.array([62.0, 44.0, 26.0])  # 15.6 m away, deeper
     procs.start("sim", "--scenario", str(sc), "--listen", ep, "--lockstep", "--speedup", "max",
                 "--duration", "120")  # fmt: skip
@@ -87,9 +88,10 @@ def robot_and_gcs(tmp_path, procs):
         sc.write_text(ONE_ROBOT)
         keyfile = tmp_path / "mission.key"
         key = write_key(keyfile)
-        ep = f"tcp/127.0.0.1:{free_port()}"
+        ep = mesh_endpoint()
         port = free_port(socket.SOCK_DGRAM)
-        procs.start("sim", "--scenario", str(sc), "--listen", ep, "--duration", "120")
+        procs.start("sim", "--scenario", str(sc), "--listen", ep, "--duration", "120",
+                    "--key", str(keyfile))  # fmt: skip
         link = gcs_link(port, key)
         links.append(link)
         procs.start("agent", "--scenario", str(sc), "--id", "1", "--connect", ep,
@@ -174,13 +176,14 @@ def test_sim_lost_trips_when_the_sim_freezes_and_clears_or_ends_the_agent(tmp_pa
     sc = tmp_path / "two.toml"
     sc.write_text(small_scenario(robots_toml((50.0, 50.0, 20.0), (40.0, 60.0, 20.0)),
                                  extra="\n[failsafe]\nsim_lost_timeout_s = 1.0\n"))  # fmt: skip
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = mesh_endpoint()
     port = free_port(socket.SOCK_DGRAM)
     keyfile = tmp_path / "mission.key"
     key = write_key(keyfile)
     gcs = gcs_link(port, key)
     try:
-        sim = procs.start("sim", "--scenario", str(sc), "--listen", ep, "--duration", "300")
+        sim = procs.start("sim", "--scenario", str(sc), "--listen", ep, "--duration", "300",
+                          "--key", str(keyfile))  # fmt: skip
         agents = {
             i: procs.start(
                 "agent",

@@ -16,7 +16,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from helpers import ONE_ROBOT, ROOT, free_port, truth_listener, vcan_link
+from helpers import ONE_ROBOT, ROOT, mesh_endpoint, truth_listener, vcan_link
 
 from protocol.thrusters import EscFault, EscStatus, ThrusterSetpoint, decode
 from protocol.transport.can_bus import open_bus
@@ -70,7 +70,7 @@ def bus_procs():
 
 def test_open_bus_uses_the_kernel_bus_when_configured(vcan1, monkeypatch):
     monkeypatch.setenv("CAN_INTERFACE", "socketcan")  # as the VM suite runs missions
-    bus = open_bus(1)
+    bus = open_bus(1, "fc")
     try:
         assert bus.channel_info == "socketcan channel 'vcan1'"
     finally:
@@ -102,7 +102,7 @@ def test_bus_tools_see_every_setpoint_and_the_esc_timeout(tmp_path, vcan1, bus_p
 
     sc = tmp_path / "one.toml"
     sc.write_text(ONE_ROBOT)
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = mesh_endpoint()
     run = [sys.executable, "-m", "asr_swarm"]
     # at most 4x real time, so that python-can's logger keeps up on a fast machine
     bus_procs.append(subprocess.Popen(

@@ -10,11 +10,9 @@ import subprocess
 import sys
 
 import pytest
-import zenoh
-from helpers import free_port, robots_toml, small_scenario
+from helpers import mesh_endpoint, mesh_session, robots_toml, small_scenario
 
 from protocol import topics as T
-from protocol.transport.zenoh_config import make_config
 
 FAULTS = """
 [[faults]]
@@ -47,12 +45,12 @@ def run(tmp_path):
     def start(text: str, until_s: float) -> list:
         sc = tmp_path / "one.toml"
         sc.write_text(text)
-        ep = f"tcp/127.0.0.1:{free_port()}"
+        ep = mesh_endpoint()
         cmd = [sys.executable, "-m", "asr_swarm"]
         procs.append(subprocess.Popen(
             [*cmd, "sim", "--scenario", str(sc), "--listen", ep, "--lockstep", "--speedup",
              "max", "--duration", str(until_s)], stderr=subprocess.DEVNULL))  # fmt: skip
-        session = zenoh.open(make_config(connect=[ep]))
+        session = mesh_session(ep)
         status: queue.SimpleQueue = queue.SimpleQueue()
         session.declare_subscriber(
             T.AGENT_STATUS.key(1), lambda s: status.put(T.AGENT_STATUS.decode(s.payload.to_bytes()))

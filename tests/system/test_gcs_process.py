@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import free_port, small_scenario
+from helpers import free_port, mesh_endpoint, small_scenario
 
 from protocol.mission_key import write_key
 
@@ -74,7 +74,7 @@ def swarm(tmp_path_factory):
     sc.write_text(TWO_ROBOTS)
     keyfile = tmp / "mission.key"
     write_key(keyfile)
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = mesh_endpoint()
     port, fwd = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
     procs: list[subprocess.Popen] = []
     mp_out = (tmp / "mavproxy.out").open("w")
@@ -95,7 +95,8 @@ def swarm(tmp_path_factory):
 
     try:
         procs.append(asr("sim", "--scenario", str(sc), "--listen", ep, "--duration", "120",
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))  # fmt: skip
+                         "--key", str(keyfile), stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL))  # fmt: skip
         if MAVPROXY:
             procs.append(subprocess.Popen(
                 [MAVPROXY, f"--master=udpin:127.0.0.1:{fwd}", "--daemon", "--non-interactive"],

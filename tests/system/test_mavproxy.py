@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import Processes, free_port, small_scenario, truth_listener
+from helpers import Processes, free_port, mesh_endpoint, small_scenario, truth_listener
 
 from firmware_py.agent_cli import read_params
 from protocol.mission_key import passphrase_path, write_passphrase_key
@@ -86,21 +86,21 @@ def test_mavproxy_fetches_sets_and_commands_through_the_ground_station(tmp_path)
     write_passphrase_key(key)
     passphrase = passphrase_path(key).read_text().strip()
     params = tmp_path / "robot1.parm"
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = mesh_endpoint()
     port, fwd = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
     procs = Processes()
     mp = None
     session = None
     try:
         procs.start("sim", "--scenario", str(tmp_path / "deep.toml"), "--listen", ep,
-                    "--duration", "300")  # fmt: skip
+                    "--duration", "300", "--key", str(key))  # fmt: skip
         procs.start("gcs", "--listen", f"udpin:127.0.0.1:{port}", "--key", str(key),
                     "--headless", "--tlog", str(tmp_path / "run.tlog"),
                     "--out", f"udpout:127.0.0.1:{fwd}")  # fmt: skip
         procs.start("agent", "--scenario", str(tmp_path / "deep.toml"), "--id", "1",
                     "--connect", ep, "--gcs", f"udpout:127.0.0.1:{port}", "--key", str(key),
                     "--params", str(params))  # fmt: skip
-        session, _sub, truth = truth_listener(ep)
+        session, _sub, truth = truth_listener(ep, key)
         mp = MavProxy(f"udpin:127.0.0.1:{fwd}", tmp_path)
         mp.expect(r"Detected vehicle 1:1", timeout=30)
 

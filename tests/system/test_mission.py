@@ -142,8 +142,9 @@ def _before(frames: list[can.Message], t: float, start: float) -> list[tuple]:
     # launcher's stop (an agent may be stopped before its fast loop runs it; seen once
     # in CI, four frames of robot 3 at the lock's 36.2 s in one run and not the other).
     # In sim time: the log's Unix stamps less the run's start, to the log's microsecond
-    return [(round(f.timestamp - start, 5), f.arbitration_id, f.is_rx, bytes(f.data))
-            for f in frames if f.timestamp - start < t]  # fmt: skip
+    rows = [(round(f.timestamp - start, 5), f.arbitration_id, f.is_rx, bytes(f.data))
+            for f in frames]  # fmt: skip
+    return [row for row in rows if row[0] < t - 1e-6]  # the tick's own, rounded, left out
 
 
 def test_the_same_mission_twice_in_lockstep_is_the_same_bit_for_bit(twice):

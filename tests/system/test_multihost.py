@@ -4,7 +4,9 @@ Host A runs the sim bridge as the Zenoh router (listening on loopback and on its
 address), the acoustic emulator (a peer on A's loopback) and the ground station; host B
 runs two agents and a probe, each a Zenoh client of A's router. Nothing on B can reach
 A's loopback, so every sample between the hosts went through the router. Multicast
-scouting is off everywhere and the veth pair is the only link (DESIGN.md §8).
+scouting is off everywhere and the veth pair is the only link (DESIGN.md §8). Every
+process holds the mission key file and nothing else: the mesh is mutual TLS with the
+key's certificates, and a sniffer on B's end of the link sees no Zenoh key in clear.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ from pathlib import Path
 import pytest
 from helpers import ROOT, small_scenario
 
+from protocol.mission_key import write_passphrase_key
+
 DURATION_S = 10.0
 PORT = 7447  # a fresh namespace has every port free: the default one, as in the docs
 TWO = small_scenario(
@@ -39,14 +43,17 @@ import json, signal, sys, threading
 import zenoh
 from protocol import topics as T
 from protocol.acoustic import FrameKeys
-from protocol.mission_key import default_key
+from protocol.mission_key import load_key
+from protocol.transport.mesh_auth import MeshAuth
 from protocol.transport.zenoh_config import make_config
 
 stop = threading.Event()
 signal.signal(signal.SIGTERM, lambda *_: stop.set())
-session = zenoh.open(make_config(connect=[sys.argv[1]], mode="client"))
+key = load_key(sys.argv[2])
+auth = MeshAuth(key, "observer", (1, 2))
+session = zenoh.open(make_config(connect=[sys.argv[1]], mode="client", auth=auth))
 truth, rx = {}, []
-keys = FrameKeys(default_key())  # its epoch from the sim's clock
+keys = FrameKeys(key)  # its epoch from the sim's clock
 
 def on_truth(s):
     t = T.TRUTH.decode(s.payload.to_bytes())
@@ -68,6 +75,33 @@ stop.wait()
 ends = {i: (p[0], p[-1]) for i, p in truth.items()}
 print(json.dumps({"truth": ends, "rx": rx}), flush=True)
 session.close()
+"""
+
+
+# Every TCP payload on host B's end of the link, for the run: the key expressions Zenoh
+# frames carry ("asr/...") must never be seen in it.
+SNIFFER = """
+import json, signal, socket, threading
+stop = threading.Event()
+signal.signal(signal.SIGTERM, lambda *_: stop.set())
+s = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.htons(0x0003))
+s.bind(("veth0", 0))
+s.settimeout(0.2)
+print("ready", flush=True)
+seen, tcp, clear = 0, 0, 0
+while not stop.is_set():
+    try:
+        frame = s.recv(65535)
+    except TimeoutError:
+        continue
+    seen += 1
+    if frame[12:14] != b"\\x08\\x00" or frame[23] != 6:  # IPv4, TCP
+        continue
+    ihl = (frame[14] & 0x0F) * 4
+    data = frame[14 + ihl + (frame[14 + ihl + 12] >> 4) * 4:]
+    tcp += len(data)
+    clear += data.count(b"asr/")
+print(json.dumps({"frames": seen, "tcp_bytes": tcp, "clear": clear}), flush=True)
 """
 
 
@@ -192,23 +226,28 @@ def _wait_line(path: Path, prefix: str, timeout: float) -> str | None:
 def test_agents_on_another_host_join_through_the_router(hosts, procs, tmp_path):
     sc = tmp_path / "two.toml"
     sc.write_text(TWO)
-    router = f"tcp/{hosts.addr_a}:{PORT}"
+    key = tmp_path / "mission.key"
+    write_passphrase_key(key)  # every host gets this file; it is all they need
+    router = f"tls/{hosts.addr_a}:{PORT}"
     dur = str(DURATION_S)
     asr = ("-m", "asr_swarm")
+    procs.start("sniffer", hosts.b, "-c", SNIFFER)
+    assert _wait_line(tmp_path / "sniffer.out", "ready", 30), procs.err("sniffer")
     procs.start("sim", hosts.a, *asr, "sim", "--scenario", str(sc), "--lockstep",
                 "--speedup", "max", "--duration", dur, "--ack-timeout", "30", "--mode", "router",
-                "--listen", f"tcp/127.0.0.1:{PORT}", "--listen", router)  # fmt: skip
+                "--listen", f"tls/127.0.0.1:{PORT}", "--listen", router,
+                "--key", str(key))  # fmt: skip
     procs.start("acoustic", hosts.a, *asr, "acoustic", "--scenario", str(sc),
-                "--duration", dur)  # fmt: skip
-    procs.start("gcs", hosts.a, *asr, "gcs", "--headless",
+                "--duration", dur, "--key", str(key))  # fmt: skip
+    procs.start("gcs", hosts.a, *asr, "gcs", "--headless", "--key", str(key),
                 "--listen", f"udpin:{hosts.addr_a}:14550")  # fmt: skip
-    procs.start("probe", hosts.b, "-c", PROBE, router)
+    procs.start("probe", hosts.b, "-c", PROBE, router, str(key))
     # a client's open returns once it has its router (a few retries if the sim is slow)
     assert _wait_line(tmp_path / "probe.out", "ready", 30), procs.err("probe")
     for rid in (1, 2):
         procs.start(f"agent{rid}", hosts.b, *asr, "agent", "--scenario", str(sc),
                     "--id", str(rid), "--autostart", "--mode", "client", "--connect", router,
-                    "--gcs", f"udpout:{hosts.addr_a}:14550")  # fmt: skip
+                    "--gcs", f"udpout:{hosts.addr_a}:14550", "--key", str(key))  # fmt: skip
     sim = procs.procs["sim"]
     try:
         sim.wait(timeout=90)
@@ -250,3 +289,7 @@ def test_agents_on_another_host_join_through_the_router(hosts, procs, tmp_path):
     heard = {x["id"] for x in lines if x.get("event") == "appeared"}
     heard |= {x["id"] for x in lines if x["type"] == "robot" and x["received"] > 0}
     assert heard == {1, 2}, procs.out("gcs")
+
+    # and nothing crossed in the clear: the link carried TLS, no Zenoh key in sight
+    sniffed = json.loads(procs.out("sniffer").splitlines()[-1])
+    assert sniffed["tcp_bytes"] > 100_000 and sniffed["clear"] == 0, sniffed

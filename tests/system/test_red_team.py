@@ -1,9 +1,13 @@
-"""Issue 16's attacks on running processes, from a plain Zenoh peer on the mission's
-endpoint: each failed on the code before its fix (how is said in each test) and must now
-be refused and counted while the mission goes on."""
+"""Issue 16's attacks on running processes. Without the mission key a Zenoh session gets no
+link at all: it neither hears the mission nor is heard. With it, each role may say only its
+own keys. And what a role may say is still checked by whoever takes it: the attacks below
+come from inside, each as the role whose keys it forges (the launcher's faults, the sim's
+clock, an agent's acks); each failed on the code before its fix (how is said in each test)
+and must now be refused and counted while the mission goes on."""
 
 from __future__ import annotations
 
+import json
 import math
 import queue
 import subprocess
@@ -11,13 +15,15 @@ import time
 
 import pytest
 import zenoh
-from helpers import ONE_ROBOT, Processes, free_port, small_scenario
+from helpers import ONE_ROBOT, Processes, mesh_endpoint, mesh_session, small_scenario
 
 from protocol import messages as m
+from protocol import thrusters
 from protocol import topics as T
 from protocol.acoustic import Stage, Status, StatusFlag, encode
 from protocol.mission_key import default_key
 from protocol.scenario import AcousticDelay, CanLoss, SensorDropout
+from protocol.transport import mesh_auth
 from protocol.transport.zenoh_config import make_config
 
 pytestmark = pytest.mark.security
@@ -37,11 +43,18 @@ def procs():
 
 @pytest.fixture
 def attacker():
-    """A plain Zenoh session, and a function that points it at an endpoint."""
+    """A function that joins a session to an endpoint: as a role of the mission (with its
+    key), or with no credentials (``role=None``), or with another mission's (``key``)."""
     sessions: list[zenoh.Session] = []
 
-    def join(endpoint: str) -> zenoh.Session:
-        sessions.append(zenoh.open(make_config(connect=[endpoint])))
+    def join(endpoint: str, role: str | None = "observer", key: bytes | None = None):
+        if role is None:  # TLS with no certificate: what a stranger can do
+            cfg = make_config(connect=[endpoint], listen=[])
+            ca = mesh_auth.MeshAuth(default_key(), "observer", (1,)).files()["ca"]
+            cfg.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(ca))
+            sessions.append(zenoh.open(cfg))
+        else:
+            sessions.append(mesh_session(endpoint, role, key))
         return sessions[-1]
 
     yield join
@@ -82,10 +95,10 @@ def test_runtime_faults_the_scenario_would_refuse_are_refused_and_counted(
     taken, after which no frame arrived while the emulator counted them delivered."""
     sc = tmp_path / "two.toml"
     sc.write_text(TWO)
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = mesh_endpoint()
     sim = procs.start("sim", "--scenario", str(sc), "--listen", ep, "--duration", "120")
     emu = procs.start("acoustic", "--scenario", str(sc), "--connect", ep, stdout=subprocess.PIPE)
-    s = attacker(ep)
+    s = attacker(ep, "launcher")  # the one role that may say faults
     ticks = collect(s, T.CLOCK, T.CLOCK.key())
     rx = collect(s, T.ACOUSTIC_RX, T.ACOUSTIC_RX.key(2))
     stats = collect(s, T.SIM_STATS, T.SIM_STATS.key())
@@ -128,11 +141,11 @@ def test_a_forged_tick_does_not_freeze_an_agent(tmp_path, procs, attacker):
     real tick after it was 'old', and its loop stopped."""
     sc = tmp_path / "one.toml"
     sc.write_text(ONE_ROBOT)
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = mesh_endpoint()
     procs.start("sim", "--scenario", str(sc), "--listen", ep, "--duration", "120")
     procs.start("agent", "--scenario", str(sc), "--id", "1", "--connect", ep, "--gcs", "none",
                 "--goto", "50,50,25")  # fmt: skip
-    s = attacker(ep)
+    s = attacker(ep, "sim")  # the role that may say ticks: a second, lying sim
     status = collect(s, T.AGENT_STATUS, T.AGENT_STATUS.key(1))
     first = status.get(timeout=60)
     forged = [
@@ -152,14 +165,14 @@ def test_a_forged_ack_does_not_stall_the_lockstep(tmp_path, procs, attacker):
     on every tick after it, for frames that never came: 50 ticks/s became 0.2."""
     sc = tmp_path / "one.toml"
     sc.write_text(ONE_ROBOT)
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = mesh_endpoint()
     procs.start("sim", "--scenario", str(sc), "--listen", ep, "--lockstep", "--speedup", "max",
                 "--duration", "600")  # fmt: skip
     procs.start("agent", "--scenario", str(sc), "--id", "1", "--connect", ep, "--gcs", "none",
                 "--goto", "50,50,25")  # fmt: skip
-    s = attacker(ep)
+    s = attacker(ep, "agent-1")  # the agent whose acks it forges
     ticks = collect(s, T.CLOCK, T.CLOCK.key())
-    stats = collect(s, T.SIM_STATS, T.SIM_STATS.key())
+    stats = collect(attacker(ep), T.SIM_STATS, T.SIM_STATS.key())  # not sent to an agent
     assert wait_for(ticks, lambda c: c.t >= 2.0, 90.0) is not None, "lockstep did not start"
     now = latest(ticks)
     s.put(T.CLOCK_ACK.key(1), T.CLOCK_ACK.encode(m.ClockAck(1, now.tick, 2**40, 0)))
@@ -167,3 +180,95 @@ def test_a_forged_ack_does_not_stall_the_lockstep(tmp_path, procs, attacker):
     # 10 sim s: a few wall seconds in lockstep; at 0.2 ticks/s it would be 40 minutes
     assert wait_for(ticks, lambda c: c.t >= now.t + 10.0, 60.0) is not None
     assert wait_for(stats, lambda x: x.mesh_rejected >= 2 and not x.lockstep_dropped, 5.0)
+
+
+# --- the door: the mission key ---------------------------------------------------------
+
+DISARMED = small_scenario(
+    "[[robots]]\nid = 1\nposition_m = [10.0, 50.0, 20.0]\n\n"
+    "[[robots]]\nid = 2\nposition_m = [50.0, 50.0, 20.0]\n"
+)
+
+
+FORGED_FIX = (75.0, 50.0, 20.0)  # robot 2 is at x = 50
+
+
+def _forgeries(t: float) -> list[tuple[str, bytes]]:
+    """What moved a disarmed robot 2.5 m, or its estimate 25.3 m, on the open mesh: its
+    four jets enabled at full thrust, and six USBL fixes 25 m off."""
+    frames = []
+    for jet in range(4):
+        msg = thrusters.encode(thrusters.ThrusterSetpoint(jet, 1.0, 0.0, 0.0, 0, True))
+        frame = m.CanFrame(7, jet, time.time(), msg.arbitration_id, False, False, False, False,
+                           msg.dlc, bytes(msg.data))  # fmt: skip
+        frames.append((T.CAN_FC.key(2), T.CAN_FC.encode(frame)))
+    fix = m.Fix(t, t - 0.1, FORGED_FIX, 0.5)
+    return frames + [(T.FIX.key(2), T.FIX.encode(fix))] * 6
+
+
+@pytest.fixture
+def disarmed(tmp_path, procs) -> str:
+    """A sim and robot 2's agent, disarmed, on a fresh endpoint (returned)."""
+    sc = tmp_path / "two.toml"
+    sc.write_text(DISARMED)
+    ep = mesh_endpoint()
+    procs.start("sim", "--scenario", str(sc), "--listen", ep, "--duration", "120")
+    procs.start("agent", "--scenario", str(sc), "--id", "2", "--connect", ep, "--gcs", "none")
+    return ep
+
+
+def _robot2(observer) -> tuple[queue.SimpleQueue, queue.SimpleQueue]:
+    return (collect(observer, T.TRUTH, T.TRUTH.key(2)),
+            collect(observer, T.AGENT_STATUS, T.AGENT_STATUS.key(2)))  # fmt: skip
+
+
+def _unmoved(truth: queue.SimpleQueue, status: queue.SimpleQueue, before) -> None:
+    time.sleep(3.0)
+    (tr0, _), tr1, st1 = before, latest(truth), latest(status)
+    assert math.dist(tr0.position_m, tr1.position_m) < 0.05, "the disarmed robot moved"
+    # the estimate wanders a metre or two without fixes; the forged ones were 25 m off
+    assert math.dist(st1.position_m, FORGED_FIX) > 15.0, "its estimate was moved"
+
+
+def test_without_the_mission_key_a_session_neither_hears_nor_is_heard(disarmed, attacker):
+    """Done when: a session with no credentials, or another mission's, on a running
+    mission's endpoint, receives no sample and gets none taken. Before: the mesh was open,
+    and these frames drove a disarmed robot and moved its estimate."""
+    ep = disarmed
+    observer = attacker(ep)
+    truth, status = _robot2(observer)
+    ticks = collect(observer, T.CLOCK, T.CLOCK.key())
+    before = (latest(truth), latest(status, 60.0))
+    strangers = [attacker(ep, None), attacker(ep, "agent-2", bytes(range(40, 72)))]
+    heard = [collect(s, T.CLOCK, T.CLOCK.key()) for s in strangers]
+    time.sleep(2.0)  # their links would be up by now
+    now = latest(ticks).t
+    loss = CanLoss(at_s=0.0, duration_s=60.0, rate=1.0, robot=2)
+    for s in strangers:
+        for key, payload in _forgeries(now):
+            s.put(key, payload)
+        s.put(T.FAULTS.key(), T.FAULTS.encode(m.FaultCommand(loss)))
+    _unmoved(truth, status, before)
+    assert [q.empty() for q in heard] == [True, True], "a stranger heard the clock"
+    assert latest(status).counters.mesh_rejected == {}  # nothing even reached the agent
+
+
+def test_a_credentialed_agent_cannot_publish_as_another(disarmed, attacker):
+    """Done when: robot 1's credentials do not let it speak for robot 2 (its set-points,
+    its fixes, its acks), nor hear what is not robot 1's (the truth)."""
+    ep = disarmed
+    observer = attacker(ep)
+    truth, status = _robot2(observer)
+    on_bus = collect(observer, T.CAN_FC, T.CAN_FC.key(2))
+    robot1 = attacker(ep, "agent-1")
+    its_truth = collect(robot1, T.TRUTH, T.TRUTH.wildcard())
+    before = (latest(truth), latest(status, 60.0))
+    for key, payload in _forgeries(before[0].t):
+        robot1.put(key, payload)
+    robot1.put(T.CLOCK_ACK.key(2), T.CLOCK_ACK.encode(m.ClockAck(2, 10**6, 2**40, 0)))
+    _unmoved(truth, status, before)
+    senders = set()
+    while not on_bus.empty():
+        senders.add(on_bus.get().sender)
+    assert 7 not in senders, "robot 1's set-points for robot 2 got in"
+    assert its_truth.empty(), "an agent was sent the truth"

@@ -13,12 +13,11 @@ import time
 
 import numpy as np
 import pytest
-from helpers import ONE_ROBOT, SCENARIOS, free_port
+from helpers import ONE_ROBOT, SCENARIOS, mesh_endpoint, mesh_session
 
 from protocol import messages as m
 from protocol import thrusters
 from protocol import topics as T
-from protocol.transport.zenoh_config import make_config
 
 
 def start_sim(scenario, endpoint, *flags):
@@ -28,7 +27,7 @@ def start_sim(scenario, endpoint, *flags):
 
 
 def test_sim_runs_alone_with_a_status_line_per_sim_second(tmp_path):
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = mesh_endpoint()
     p = start_sim(SCENARIOS / "paper.toml", ep, "--duration", "3", "--speedup", "max")
     _, err = p.communicate(timeout=60)
     assert p.returncode == 0, err
@@ -39,7 +38,7 @@ def test_sim_runs_alone_with_a_status_line_per_sim_second(tmp_path):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_stops_the_sim_within_a_second(sig):
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = mesh_endpoint()
     p = start_sim(SCENARIOS / "paper.toml", ep, "--duration", "600")
     deadline = time.monotonic() + 30
     line = ""
@@ -70,8 +69,9 @@ class ScriptedAgent:
     def __init__(self, endpoint):
         from protocol.transport.can_zenoh import ZenohBus
 
-        self.session = __import__("zenoh").open(make_config(connect=[endpoint]))
-        self.bus = ZenohBus(channel=1, session=self.session)
+        # the launcher's role: a stand-in that both acts as robot 1 and reads the truth
+        self.session = mesh_session(endpoint, "launcher")
+        self.bus = ZenohBus(channel=1, side="fc", session=self.session)
         self.ack_pub = self.session.declare_publisher(T.CLOCK_ACK.key(1))
         self.ticks: queue.SimpleQueue = queue.SimpleQueue()
         self.truth: list[tuple[float, tuple]] = []
@@ -123,7 +123,7 @@ class ScriptedAgent:
 def lockstep_truth(tmp_path, speedup: str) -> list[tuple[float, tuple]]:
     sc = tmp_path / "one.toml"
     sc.write_text(ONE_ROBOT)
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = mesh_endpoint()
     p = start_sim(sc, ep, "--lockstep", "--speedup", speedup, "--duration", "4")
     agent = ScriptedAgent(ep)
     try:
@@ -148,7 +148,7 @@ def test_lockstep_trajectory_does_not_depend_on_the_speedup(tmp_path):
 def test_a_silent_agent_is_dropped_from_the_lockstep_and_the_sim_goes_on(tmp_path):
     sc = tmp_path / "one.toml"
     sc.write_text(ONE_ROBOT)
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = mesh_endpoint()
     p = start_sim(sc, ep, "--lockstep", "--speedup", "max", "--duration", "30",
                   "--ack-timeout", "1")  # fmt: skip
     agent = ScriptedAgent(ep)
@@ -170,7 +170,7 @@ def test_a_paced_sims_status_line_counts_the_agents_it_hears(tmp_path):
     """Issue 17: paced, where agents do not acknowledge ticks, it said agents=0."""
     sc = tmp_path / "one.toml"
     sc.write_text(ONE_ROBOT)
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = mesh_endpoint()
     sim = start_sim(sc, ep, "--duration", "60")
     agent = subprocess.Popen(
         [sys.executable, "-m", "asr_swarm", "agent", "--scenario", str(sc), "--id", "1",

@@ -39,7 +39,7 @@ def _socketcan(channel: str) -> can.BusABC:
 
 @pytest.mark.vcan
 def test_open_bus_picks_socketcan_on_vcan_id(vcan0, no_can_config):
-    bus = open_bus(ROBOT, connect="tcp/127.0.0.1:1")  # zenoh kwargs unused on socketcan
+    bus = open_bus(ROBOT, "fc", connect="tls/127.0.0.1:1")  # zenoh kwargs unused on socketcan
     try:
         assert bus.channel_info == f"socketcan channel '{vcan0}'"
         assert describe(bus) == f"SocketcanBus: socketcan channel '{vcan0}'"
