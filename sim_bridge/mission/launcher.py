@@ -11,7 +11,9 @@ report is built by ``mission_report``.
 
 from __future__ import annotations
 
+import gzip
 import json
+import shutil
 import signal
 import socket
 import subprocess
@@ -288,4 +290,14 @@ class Mission:
         tr = trace(self.watch, facts, rep)
         (self.out / "trace.json").write_text(json.dumps(tr) + "\n")
         plot_mission(tr, self.out / "plots")
+        self._compress_can_logs()
         return rep
+
+    def _compress_can_logs(self) -> None:
+        """Each CAN log gzipped once its agent is gone (``robotN.log`` -> ``.log.gz``): an
+        hour of candump text is 50 MB a robot, about 10 MB compressed. Plain while the
+        mission runs, so an agent that is killed loses only its buffer, not the file."""
+        for log in sorted((self.out / "can").glob("*.log")):
+            with log.open("rb") as src, gzip.open(log.with_name(log.name + ".gz"), "wb") as dst:
+                shutil.copyfileobj(src, dst)
+            log.unlink()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
 import re
@@ -94,7 +95,7 @@ def test_mission_runs_every_process_and_reports_the_lock(twice):
     )  # fmt: skip
     assert graph.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # the robot's CAN log reads back with python-can: set-points out, ESC status in
-    frames = list(can.LogReader(out / "can" / "robot1.log"))
+    frames = list(can.LogReader(out / "can" / "robot1.log.gz"))  # gzipped at the end
     sent = [f for f in frames if not f.is_rx]
     # the report has the agent's final status: the log and it agree, the goodbye included
     assert len(sent) == robot["can"]["sent_by_agent"]
@@ -108,7 +109,7 @@ def test_mission_runs_every_process_and_reports_the_lock(twice):
     # one bus: one channel both ways, stamped on the Unix clock from the sim's tick 0
     assert {f.channel for f in frames} == {"vcan1"}
     assert frames[0].timestamp - report["start_unix"] == pytest.approx(0.0, abs=0.03)
-    _tools_read_the_log(out / "can" / "robot1.log", len(frames))
+    _tools_read_the_log(out / "can" / "robot1.log.gz", len(frames))
     # none lost: the agents stop first, and the sim takes everything, their goodbye too
     assert robot["can"]["sent_by_agent"] == robot["can"]["taken_by_esc"], robot["can"]
     assert robot["mavlink"]["received_by_gcs"] > 0 and robot["mavlink"]["agent_received"]["signed"]
@@ -120,20 +121,22 @@ def test_mission_runs_every_process_and_reports_the_lock(twice):
 
 def _tools_read_the_log(log: Path, n: int) -> None:
     """python-can's logconvert makes one ASC channel of it, cantools decodes it with the
-    DBC, and can-utils' log2asc (where installed) writes one header for it."""
-    asc = log.with_suffix(".asc")
+    DBC, and can-utils' log2asc (where installed) writes one header for it; the last two
+    read the candump text through a pipe, as ``zcat robot1.log.gz | ...`` gives it."""
+    asc = log.parent / "robot1.asc"
     subprocess.run([sys.executable, "-m", "can.logconvert", str(log), str(asc)], check=True,
                    capture_output=True, timeout=120)  # fmt: skip
     frames = list(can.LogReader(asc))
     assert len(frames) == n and len({f.channel for f in frames}) == 1
+    text = gzip.decompress(log.read_bytes())
     decoded = subprocess.run(
         [sys.executable, "-m", "cantools", "decode", "--single-line", str(DBC)],
-        stdin=log.open(), capture_output=True, text=True, timeout=120, check=True,
-    ).stdout.splitlines()  # fmt: skip
+        input=text, capture_output=True, timeout=120, check=True,
+    ).stdout.decode().splitlines()  # fmt: skip
     assert len(decoded) == n and sum("ThrusterSetpoint0(" in d for d in decoded) > 10
     if shutil.which("log2asc"):
-        out = subprocess.run(["log2asc", "-I", str(log), "vcan1"], capture_output=True,
-                             text=True, timeout=120, check=True).stdout  # fmt: skip
+        out = subprocess.run(["log2asc", "vcan1"], input=text, capture_output=True,
+                             timeout=120, check=True).stdout.decode()  # fmt: skip
         assert out.count("base hex") == 1 and len(out.splitlines()) >= n
 
 
@@ -165,7 +168,7 @@ def test_the_same_mission_twice_in_lockstep_is_the_same_bit_for_bit(twice):
             n = sum(1 for t in a[track]["t"] if t < end)
             assert n > 10 and a[track]["t"][:n] == b[track]["t"][:n], (rid, track)
             assert a[track][values][:n] == b[track][values][:n], (rid, track)
-        frames = [list(can.LogReader(o / "can" / f"robot{rid}.log")) for o in outs]
+        frames = [list(can.LogReader(o / "can" / f"robot{rid}.log.gz")) for o in outs]
         start = [r["start_unix"] for r in reports]
         assert _before(frames[0], end, start[0]) == _before(frames[1], end, start[1]), rid
 
