@@ -68,10 +68,11 @@ def scenario_text(
     max_time_s: float | None = None,
     acoustic: Mapping[str, object] | None = None,
     search: Mapping[str, object] | None = None,
+    world_size_m: Vec3 | None = None,
 ) -> str:
-    """The paper's world, signal and limits (``scenarios/paper.toml``) with these robots
-    (ids 1..n), targets (default: the paper's), ``[acoustic]`` and ``[search]`` keys;
-    checked."""
+    """The paper's world (or one of ``world_size_m``), signal and limits
+    (``scenarios/paper.toml``) with these robots (ids 1..n), targets (default: the
+    paper's), ``[acoustic]`` and ``[search]`` keys; checked."""
     paper = PAPER.read_text()
     head = "".join(ln for ln in paper.split("[[robots]]")[0].splitlines(True) if ln[:1] != "#")
     head = f"# {name}: written by a benchmark from scenarios/paper.toml\n{head}"
@@ -80,6 +81,8 @@ def scenario_text(
         head = re.sub(r"(?m)^seed = .*$", f"seed = {seed}", head)
     if max_time_s is not None:
         head = re.sub(r"(?m)^max_time_s = .*$", f"max_time_s = {float(max_time_s)}", head)
+    if world_size_m is not None:
+        head = re.sub(r"(?m)^size_m = .*$", f"size_m = {_toml_vec(world_size_m)}", head)
     parts = [head.rstrip() + "\n"]
     for table, keys in (("acoustic", acoustic), ("search", search)):
         if keys:
@@ -205,6 +208,15 @@ def process_cpu_s(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK  # fields 14 and 15: utime, stime
 
 
+def process_rss_mb(pid: int) -> float | None:
+    """Resident memory of a live process, MB, from /proc."""
+    status = _read(f"/proc/{pid}/status") or ""
+    for line in status.splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return None
+
+
 def children(pid: int) -> set[int]:
     """The live children of a process, whichever of its threads started them."""
     found: set[int] = set()
@@ -231,16 +243,20 @@ def process_name(pid: int) -> str | None:
 
 @dataclass
 class CpuSamples:
-    """CPU seconds of each process over the wall clock (``time.time``), by pid."""
+    """CPU seconds and resident memory (MB) of each process over the wall clock
+    (``time.time``), by pid."""
 
     names: dict[int, str] = field(default_factory=dict)
     series: dict[int, list[tuple[float, float]]] = field(default_factory=dict)
+    rss: dict[int, list[tuple[float, float]]] = field(default_factory=dict)
 
     def take(self, pid: int, name: str, now: float) -> None:
-        cpu = process_cpu_s(pid)
+        cpu, mb = process_cpu_s(pid), process_rss_mb(pid)
         if cpu is not None:
             self.names.setdefault(pid, name)
             self.series.setdefault(pid, []).append((now, cpu))
+        if mb is not None:
+            self.rss.setdefault(pid, []).append((now, mb))
 
     def sample(self, root: int) -> None:
         now = time.time()

@@ -113,6 +113,8 @@ def run(args: argparse.Namespace) -> int:
         key_path=args.key,
         method=args.method,
     )
+    # where a tool may join (with the mission key: asr-swarm credentials, or bus kwargs)
+    print(f"mesh {mission.endpoint}, key {mission.key_path}", file=sys.stderr, flush=True)
     try:
         report = mission.run(stop, Progress(sys.stderr.isatty()))
     except MissionError as exc:
