@@ -51,8 +51,6 @@ class ParamService:
     ) -> None:
         self.io, self.settings, self.apply, self.path = io, settings, apply, path
         self.overrides = dict(overrides or {})  # what the file holds: set over MAVLink
-        self.sets = 0  # accepted
-        self.refused = 0
 
     @property
     def handlers(self) -> dict[str, Service]:
@@ -87,7 +85,6 @@ class ParamService:
                 raise P.ParamError(name, refusal.value)
             self.settings = P.with_value(self.settings, name, msg.param_value)
         except P.ParamError as exc:
-            self.refused += 1
             log.warning("robot %d: PARAM_SET %s = %g refused: %s", self.io.link.sysid, name,
                         msg.param_value, exc)  # fmt: skip
             self.io.refusal_text(name, exc.reason, mp.param_refused_text(name, exc.reason))
@@ -95,7 +92,6 @@ class ParamService:
                 self._value(p)  # the value kept: the refusal's answer
             return
         assert p is not None
-        self.sets += 1
         value = P.value_of(self.settings, p)
         self.overrides[name] = value
         if p.live:

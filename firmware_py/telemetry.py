@@ -27,13 +27,13 @@ from pymavlink.dialects.v20 import common as mav
 
 from firmware_py.drivers.mavlink_io import MavlinkIO, boot_ms
 from protocol import mavlink as mp
+from protocol import thrusters
 from protocol.geodesy import e7, to_geodetic
 
 if TYPE_CHECKING:
     from firmware_py.agent import Agent
 
 STREAMS = tuple(n for n in mp.TELEMETRY_RATES_HZ if n != "HEARTBEAT")
-UNKNOWN_U16 = 0xFFFF
 
 
 class IntervalError(ValueError):
@@ -123,13 +123,12 @@ class Telemetry:
             return round(1e6 / mp.TELEMETRY_RATES_HZ[name])
         return self.streams.interval_us(name)
 
-    def send(self, name: str, t: float) -> bool:
-        """Send message ``name`` now; False if it is not one this robot sends (or has
-        nothing for yet: BATTERY_STATUS before the ESCs report)."""
+    def send(self, name: str, t: float) -> None:
+        """Send message ``name`` now, if it is one this robot sends (``REQUESTABLE``) and it
+        has something to say (BATTERY_STATUS waits for the ESCs' first report)."""
         sender = getattr(self, "_" + name.lower(), None)
-        if name not in mp.REQUESTABLE or sender is None:
-            return False
-        return sender(t) is not False
+        if name in mp.REQUESTABLE and sender is not None:
+            sender(t)
 
     # ------------------------------------------------------------------ the messages
     def _heartbeat(self, t: float) -> None:
@@ -152,19 +151,17 @@ class Telemetry:
         a = self.agent
         return sum(a.jet_current_a) if a.can.esc_status else None
 
-    def _battery_status(self, t: float) -> bool:
+    def _battery_status(self, t: float) -> None:
         volts, amps = self.agent.bus_voltage_v, self._current_a()
         if volts is None:
-            return False
+            return
         if amps is not None and self._last_battery_t is not None:
             self.consumed_mah += amps * max(t - self._last_battery_t, 0.0) / 3.6
         self._last_battery_t = t
-        cells = [min(round(volts * 1000), UNKNOWN_U16 - 1)] + [UNKNOWN_U16] * 9
-        ca = -1 if amps is None else min(round(amps * 100), 0x7FFF)
+        cells = [mp.millivolts(volts)] + [mp.UNKNOWN_U16] * 9
         self.io.send("BATTERY_STATUS", 0, mav.MAV_BATTERY_FUNCTION_ALL,
-                     mav.MAV_BATTERY_TYPE_UNKNOWN, 0x7FFF, cells, ca, round(self.consumed_mah),
-                     -1, -1)  # fmt: skip
-        return True
+                     mav.MAV_BATTERY_TYPE_UNKNOWN, 0x7FFF, cells, mp.centiamps(amps),
+                     round(self.consumed_mah), -1, -1)  # fmt: skip
 
     def _system_time(self, t: float) -> None:
         self.io.send("SYSTEM_TIME", int(time.time() * 1e6), boot_ms(t))
@@ -191,7 +188,7 @@ class Telemetry:
         heading = round(math.degrees(a.ekf.yaw)) % 360
         model = a.cfg.model
         thrust = float(sum(a.jets.thrust_n)) if a.jets is not None and a.armed else 0.0
-        throttle = min(100, round(100 * thrust / (len(a.jet_current_a) * model.thrust_max_n)))
+        throttle = min(100, round(100 * thrust / (thrusters.NUM_THRUSTERS * model.thrust_max_n)))
         self.io.send("VFR_HUD", speed, speed, heading, throttle, -float(a.ekf.position[2]),
                      -float(v[2]))  # fmt: skip
 

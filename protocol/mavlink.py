@@ -151,6 +151,19 @@ SENSORS_ALL = (
 HEALTH_ALL = 0xFFFFFFFF  # _health of a robot with nothing failed: absent units too
 
 
+# The battery fields SYS_STATUS and BATTERY_STATUS share: a voltage in mV, UINT16_MAX
+# unknown; a current in cA, -1 unknown.
+UNKNOWN_U16 = 0xFFFF
+
+
+def millivolts(volts: float | None) -> int:
+    return UNKNOWN_U16 if volts is None else min(round(volts * 1000), UNKNOWN_U16 - 1)
+
+
+def centiamps(amps: float | None) -> int:
+    return -1 if amps is None else min(round(amps * 100), 0x7FFF)
+
+
 def failed_sensors(sys_status: mav.MAVLink_sys_status_message) -> list[str]:
     """Names of the units a SYS_STATUS reports present and enabled but not healthy."""
     used = sys_status.onboard_control_sensors_present & sys_status.onboard_control_sensors_enabled

@@ -17,7 +17,6 @@ save`` (``NAME VALUE`` per line, ``#`` comments), so ``param load`` reads it bac
 from __future__ import annotations
 
 import math
-import struct
 from collections.abc import Mapping
 from typing import Any, Literal, NamedTuple, get_type_hints
 
@@ -180,11 +179,6 @@ def value_of(settings: Settings, p: Param) -> float:
 def values(settings: Settings) -> dict[str, float]:
     """Every parameter's value, in index order."""
     return {p.name: value_of(settings, p) for p in PARAMS}
-
-
-def float32(v: float) -> float:
-    """``v`` as PARAM_VALUE's float field carries it."""
-    return float(struct.unpack("<f", struct.pack("<f", v))[0])
 
 
 def _setting(p: Param, v: float) -> float | int | bool | None:

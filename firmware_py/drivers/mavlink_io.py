@@ -70,10 +70,9 @@ class MavlinkIO:
     ) -> None:
         """SYS_STATUS; the battery is the thruster bus: its voltage (the ESC heartbeat's)
         and the jets' current, each unknown (UINT16_MAX, -1) until the ESCs report it."""
-        mv = 0xFFFF if voltage_v is None else min(round(voltage_v * 1000), 0xFFFE)
-        ca = -1 if current_a is None else min(round(current_a * 100), 0x7FFF)
+        mv, ca = mp.millivolts(voltage_v), mp.centiamps(current_a)
         self.send("SYS_STATUS", present, present, healthy, load_permille, mv, ca, -1, 0, 0, 0,
-                   0, 0, 0)  # fmt: skip
+                  0, 0, 0)  # fmt: skip
 
     def attitude(self, t: float, rpy: Sequence[float], rates: Sequence[float]) -> None:
         self.send("ATTITUDE", boot_ms(t), *map(float, rpy), *map(float, rates))
@@ -97,7 +96,8 @@ class MavlinkIO:
         """GPS_RAW_INT for one USBL fix: the robot's raw position sensor (a 3D fix; its sd
         as eph), stamped with when it was measured, so that log tools see a track."""
         lat, lon, alt = lla
-        eph, unknown = min(round(sd_m * 100), 0xFFFE), 0xFFFF  # epv, vel, cog not measured
+        # epv, vel, cog not measured
+        eph, unknown = min(round(sd_m * 100), mp.UNKNOWN_U16 - 1), mp.UNKNOWN_U16
         t_us, fix3d = round(max(t_measured, 0.0) * 1e6), mav.GPS_FIX_TYPE_3D_FIX
         self.send("GPS_RAW_INT", t_us, fix3d, e7(lat), e7(lon), round(alt * 1000), eph,
                    unknown, unknown, unknown, 255)  # fmt: skip
