@@ -7,11 +7,15 @@ events they logged. No I/O, no clock: the shells (``groundstation.station``) sup
 Only frames signed with the mission key make the picture. The others are counted by
 sender and signature (``untrusted``) and noted once each, but change nothing: unsigned
 HEARTBEAT and STATUSTEXT frames used to put a phantom robot 99 and a fake lock in it.
+
+Its memory does not grow with the run: a track keeps a bounded number of points
+(``protocol.track``), the event log its last ``LOG_KEEP`` events (with a count of every
+kind), the heartbeats their count and longest gap. The whole record is the tlog.
 """
 
 from __future__ import annotations
 
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -19,10 +23,13 @@ from pymavlink.dialects.v20 import common as mav
 
 from protocol import mavlink as mp
 from protocol.acoustic import Stage
+from protocol.track import Track
 from protocol.transport.mavlink_link import Signature
 
 LINK_LOST_S = 5.0  # a robot is lost after this long without a HEARTBEAT
 ACK_TIMEOUT_S = 3.0  # a command no ACK answered within this is reported (robots ACK at once)
+TRACK_PERIOD_S = 0.5  # telemetry positions start kept at 2 Hz (wall time)
+LOG_KEEP = 2000  # events kept for the views; the headless stream and the tlog have them all
 
 
 def _enum_name(enum: str, value: int) -> str:
@@ -77,9 +84,10 @@ class Robot:
     last_seq: int | None = None
     received: int = 0
     missed: int = 0  # frames the sequence numbers say never arrived
-    heartbeat_gaps: list[float] = field(default_factory=list)
-    # histories for the report
-    track: list[tuple[float, float, float, float]] = field(default_factory=list)
+    heartbeats: int = 0
+    max_heartbeat_gap: float | None = None
+    # histories for the report: the stages change with what the robot does, not with time
+    track: Track = field(default_factory=lambda: Track(TRACK_PERIOD_S))
     stages: list[tuple[float, Stage]] = field(default_factory=list)
     last_ack: str | None = None
     battery_v: float | None = None  # the thruster bus (SYS_STATUS), once the ESCs report it
@@ -129,7 +137,9 @@ class Monitor:
         self.lost_after_s = lost_after_s
         self.robots: dict[int, Robot] = {}
         self.targets: list[Target] = []
-        self.log: list[LogEvent] = []
+        self.log: deque[LogEvent] = deque(maxlen=LOG_KEEP)  # the latest, for the views
+        self.counts: Counter[str] = Counter()  # every event logged, by kind
+        self._new: list[LogEvent] = []  # logged by the current feed or tick
         self.untrusted: dict[int, Counter[Signature]] = {}  # sysid -> frames left out
         self.pending: dict[tuple[int, int], float] = {}  # (sysid, MAV_CMD) -> when sent
 
@@ -137,17 +147,23 @@ class Monitor:
         """Add an event to the log (also used by the shells for commands sent)."""
         ev = LogEvent(t, sysid, kind, text, fields)
         self.log.append(ev)
+        self.counts[kind] += 1
+        self._new.append(ev)
         return ev
+
+    def _drain(self) -> list[LogEvent]:
+        new, self._new = self._new, []
+        return new
 
     def feed(self, t: float, msg: mav.MAVLink_message, signature: Signature) -> list[LogEvent]:
         """Take one received frame; return the events it caused."""
         sysid = msg.get_srcSystem()
         if sysid not in mp.ROBOT_SYSIDS:
             return []  # the GCS's own sysid, or a broadcast id
-        start = len(self.log)
+        self._new = []
         if signature is not Signature.SIGNED:
             self._untrusted(t, sysid, signature)
-            return self.log[start:]
+            return self._drain()
         r = self.robots.get(sysid)
         if r is None:
             r = self.robots[sysid] = Robot(sysid, t, t)
@@ -158,7 +174,7 @@ class Monitor:
         handler = getattr(self, "_on_" + msg.get_type().lower(), None)
         if handler is not None:
             handler(t, r, msg)
-        return self.log[start:]
+        return self._drain()
 
     def expect_ack(self, t: float, target: int, command: int) -> list[int]:
         """A command went to ``target`` (0: every robot not lost): wait for their ACKs;
@@ -171,7 +187,7 @@ class Monitor:
     def tick(self, t: float) -> list[LogEvent]:
         """Mark robots whose last HEARTBEAT is older than ``lost_after_s`` as lost, and
         report commands no ACK answered within ``ACK_TIMEOUT_S``."""
-        start = len(self.log)
+        self._new = []
         for (sysid, command), sent in list(self.pending.items()):
             if t - sent > ACK_TIMEOUT_S:
                 del self.pending[sysid, command]
@@ -184,7 +200,7 @@ class Monitor:
                 r.lost = True
                 self.note(t, r.sysid, "lost", f"robot {r.sysid} lost: no heartbeat for {age:.1f} s",
                           heartbeat_age_s=round(age, 2))  # fmt: skip
-        return self.log[start:]
+        return self._drain()
 
     # ------------------------------------------------------------------ per frame
     @staticmethod
@@ -214,7 +230,8 @@ class Monitor:
 
     def _on_heartbeat(self, t: float, r: Robot, msg: mav.MAVLink_heartbeat_message) -> None:
         if r.last_heartbeat is not None:
-            r.heartbeat_gaps.append(t - r.last_heartbeat)
+            r.max_heartbeat_gap = max(r.max_heartbeat_gap or 0.0, t - r.last_heartbeat)
+        r.heartbeats += 1
         r.last_heartbeat = t
         if r.lost:
             r.lost = False
@@ -232,7 +249,7 @@ class Monitor:
 
     def _on_local_position_ned(self, t: float, r: Robot, msg: Any) -> None:
         r.position = (msg.x, msg.y, msg.z)
-        r.track.append((t, msg.x, msg.y, msg.z))
+        r.track.add(t, r.position)
 
     def _on_attitude(self, t: float, r: Robot, msg: Any) -> None:
         r.yaw = msg.yaw

@@ -19,7 +19,7 @@ def summary(monitor: Monitor, t0: float, t_end: float) -> dict[str, Any]:
     """The JSON summary of a run from ``t0`` to ``t_end`` (wall time, s)."""
 
     def robot(r: Robot) -> dict[str, Any]:
-        gaps = r.heartbeat_gaps
+        gap = r.max_heartbeat_gap
         return {
             "first_seen_s": round(r.first_seen - t0, 3),
             "final_link": r.link_state(),
@@ -28,17 +28,14 @@ def summary(monitor: Monitor, t0: float, t_end: float) -> dict[str, Any]:
             "received": r.received,
             "missed": r.missed,
             "loss_pct": round(r.loss_pct, 3),
-            "heartbeats": len(gaps) + (r.last_heartbeat is not None),
-            "max_heartbeat_gap_s": round(max(gaps), 3) if gaps else None,
+            "heartbeats": r.heartbeats,
+            "max_heartbeat_gap_s": None if gap is None else round(gap, 3),
             "signatures": {s.value: n for s, n in r.signatures.items()},
             "failed": r.failed,
             "failsafes": sorted(r.failsafes),
             "final_position": None if r.position is None else list(r.position),
         }
 
-    events: dict[str, int] = {}
-    for ev in monitor.log:
-        events[ev.kind] = events.get(ev.kind, 0) + 1
     return {
         "duration_s": round(t_end - t0, 3),
         "robots": {str(s): robot(r) for s, r in sorted(monitor.robots.items())},
@@ -52,7 +49,7 @@ def summary(monitor: Monitor, t0: float, t_end: float) -> dict[str, Any]:
             }
             for tg in monitor.targets
         ],
-        "events": events,
+        "events": dict(monitor.counts),
         "untrusted": {
             str(sysid): {sig.value: n for sig, n in counts.items()}
             for sysid, counts in sorted(monitor.untrusted.items())
@@ -69,8 +66,8 @@ def write_report(monitor: Monitor, out_dir: str | Path, t0: float, t_end: float)
 
     fig, ax = plt.subplots(figsize=(6, 6))
     for r in robots:
-        if r.track:
-            _, x, y, _ = zip(*r.track, strict=True)
+        if len(r.track):
+            x, y, _ = r.track.xyz.T
             ax.plot(y, x, label=f"robot {r.sysid}")
             ax.plot(y[-1], x[-1], "o", color=ax.lines[-1].get_color())
     for tg in monitor.targets:
@@ -101,7 +98,7 @@ def write_report(monitor: Monitor, out_dir: str | Path, t0: float, t_end: float)
     names = [str(r.sysid) for r in robots]
     a1.bar(names, [r.loss_pct for r in robots])
     a1.set(xlabel="robot", ylabel="loss (%)", title="Packet loss (sequence numbers)")
-    a2.bar(names, [max(r.heartbeat_gaps, default=0.0) for r in robots])
+    a2.bar(names, [r.max_heartbeat_gap or 0.0 for r in robots])
     a2.set(xlabel="robot", ylabel="s", title="Longest heartbeat gap")
     fig.tight_layout()
     fig.savefig(out / "link.png", dpi=100)

@@ -101,7 +101,7 @@ def targets_table(m: Monitor, t0: float) -> Table:
 
 def top_map(m: Monitor) -> Text:
     """Characters on a grid: North up, East right; robots by id digit, locked targets X."""
-    pts = [(p[0], p[1]) for r in m.robots.values() for _, *p, _ in r.track[-500:]]
+    pts = [(p[0], p[1]) for r in m.robots.values() for p in r.track.xyz[-500:]]
     locked = [tg.position for tg in m.targets if tg.locked and tg.position]
     pts += [(p[0], p[1]) for p in locked]
     if not pts:
@@ -117,7 +117,7 @@ def top_map(m: Monitor) -> Text:
 
     grid = [[" "] * MAP_W for _ in range(MAP_H)]
     for r in m.robots.values():
-        for _, x, y, _ in r.track[-500::5]:
+        for x, y, _ in r.track.xyz[-500::5]:
             row, col = cell(x, y)
             grid[row][col] = "."
     for p in locked:
@@ -133,7 +133,7 @@ def top_map(m: Monitor) -> Text:
 
 def event_log(m: Monitor, t0: float, rows: int) -> Text:
     lines = []
-    for ev in m.log[-rows:]:
+    for ev in list(m.log)[-rows:]:
         who = "gcs" if ev.sysid == 0 and ev.kind == "error" else f"{ev.sysid or 'all'}"
         lines.append(f"{ev.t - t0:7.1f}  {who:>3}  {ev.kind:<9} {ev.text}")
     return Text("\n".join(lines))

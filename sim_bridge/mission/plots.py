@@ -87,7 +87,8 @@ def stage_timeline(trace: Mapping[str, Any], path: Path) -> None:
     ax = fig.add_subplot()
     for row, (_rid, rec) in enumerate(robots):
         st = rec.get("stage", {})
-        for stage, spans in _stage_spans(st.get("t", []), st.get("stage", [])).items():
+        runs = (st.get(k, []) for k in ("t", "until", "stage"))
+        for stage, spans in _stage_spans(*runs).items():
             ax.broken_barh(spans, (row - 0.4, 0.8), color=_stage_colour(stage), lw=0)
         lost = [(t0, (end if t1 is None else t1) - t0) for t0, t1 in rec.get("lost", [])]
         ax.broken_barh(lost, (row - 0.4, 0.8), **_LOST_STYLE)
@@ -233,24 +234,13 @@ def _outcome_names(links: Iterable[Mapping[str, Any]]) -> list[str]:
     return sorted(names, key=lambda n: n != "delivered")
 
 
-def _stage_spans(t: Sequence[float], stage: Sequence[int]) -> dict[int, list[tuple[float, float]]]:
-    """(start, width) spans per stage; a sample holds until the next one, unless the gap is
-    much longer than the sampling interval (the agent was down), when it holds one interval."""
-    ts = np.asarray(t, dtype=float)
-    if ts.size == 0:
-        return {}
-    gaps = np.diff(ts)
-    step = float(np.median(gaps)) if gaps.size else 1.0
-    ends = np.append(np.where(gaps <= 3 * step, ts[1:], ts[:-1] + step), ts[-1] + step)
+def _stage_spans(
+    t: Sequence[float], until: Sequence[float], stage: Sequence[int]
+) -> dict[int, list[tuple[float, float]]]:
+    """(start, width) spans per stage, from the runs the launcher kept (``Watch._stage``)."""
     spans: dict[int, list[tuple[float, float]]] = {}
-    prev = None
-    for s, t0, t1 in zip(stage, ts, ends, strict=True):
-        run = spans.setdefault(int(s), [])
-        if prev == (s, t0):
-            run[-1] = (run[-1][0], t1 - run[-1][0])
-        else:
-            run.append((t0, t1 - t0))
-        prev = (s, t1)
+    for t0, t1, s in zip(t, until, stage, strict=True):
+        spans.setdefault(int(s), []).append((t0, t1 - t0))
     return spans
 
 
@@ -286,10 +276,13 @@ def _events(trace: Mapping[str, Any]) -> list[Event]:
     return events
 
 
+LAST_TIME = (("truth", "t"), ("ekf", "t"), ("stage", "until"))  # where each record ends
+
+
 def _end_time(trace: Mapping[str, Any]) -> float:
     """The latest time anything in the trace happened (at least 1 s, so axes have a width)."""
-    times = [t for _, rec in _robots(trace) for key in ("truth", "ekf", "stage")
-             for t in rec.get(key, {}).get("t", [])[-1:]]  # fmt: skip
+    times = [t for _, rec in _robots(trace) for key, last in LAST_TIME
+             for t in rec.get(key, {}).get(last, [])[-1:]]  # fmt: skip
     times += [t for _, rec in _robots(trace) for span in rec.get("lost", ()) for t in span]
     times += [ev[0] for ev in _events(trace)]
     return max((t for t in times if t is not None), default=0.0) or 1.0

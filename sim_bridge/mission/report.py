@@ -20,11 +20,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from protocol import messages as m
 from protocol.acoustic import Stage
-from sim_bridge.mission.watch import Watch
+from sim_bridge.mission.watch import Watch, runs_json
 
 
 @dataclass
@@ -121,7 +119,7 @@ def _robot(w: Watch, rid: int, facts: RobotFacts, gcs: Mapping[str, Any] | None)
     st = w.status.get(rid)
     c = m.summed(facts.earlier, st.counters) if st else facts.earlier
     sim = w.sim.robots.get(str(rid), {}) if w.sim else {}
-    sq = w.ekf_sq.get(rid, [])
+    err = w.ekf_error.get(rid)
     gcs_robot = (gcs or {}).get("robots", {}).get(str(rid))
     return {
         "loops": {
@@ -137,7 +135,7 @@ def _robot(w: Watch, rid: int, facts: RobotFacts, gcs: Mapping[str, Any] | None)
         },
         "final_stage": Stage(st.stage).name if st else None,
         "last_status_s": st.t if st else None,
-        "ekf_error_rms_m": round(float(np.sqrt(np.mean(sq))), 3) if sq else None,
+        "ekf_error_rms_m": round(err.rms, 3) if err and err.rms is not None else None,
         "path_length_m": round(w.path_m[rid], 1),
         "collisions": sim.get("collisions", 0),
         "can": _can(c.can, sim),
@@ -233,9 +231,9 @@ def trace(w: Watch, facts: RunFacts, rep: Mapping[str, Any]) -> dict[str, Any]:
     for r in w.sc.robots:
         truth, ekf, stages = w.truth_track[r.id], w.ekf_track[r.id], w.stages[r.id]
         robots[str(r.id)] = {
-            "truth": {"t": truth.t, "xyz": [list(p) for p in truth.xyz]},
-            "ekf": {"t": ekf.t, "xyz": [list(p) for p in ekf.xyz]},
-            "stage": {"t": [t for t, _ in stages], "stage": [s for _, s in stages]},
+            "truth": truth.as_json(),
+            "ekf": ekf.as_json(),
+            "stage": runs_json(stages),
             "lost": facts.robots[r.id].down,
         }
     return {

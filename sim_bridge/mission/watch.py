@@ -11,24 +11,66 @@ where the targets and the robots are.
 
 from __future__ import annotations
 
-import bisect
 import math
-from collections import Counter, defaultdict
+from collections import Counter, defaultdict, deque
 from dataclasses import dataclass, field
 
 from protocol import messages as m
 from protocol.acoustic import FrameError, FrameKeys, Locked
 from protocol.scenario import Scenario, radius_for
+from protocol.track import Track
 
-TRACK_PERIOD_S = 0.5  # truth is kept at 2 Hz: enough for the plots, small for trace.json
+TRACK_PERIOD_S = 0.5  # tracks start at 2 Hz: enough for the plots, small for trace.json
+RECENT_S = 10.0  # full-rate truth kept this long: a lock is judged at the next status (1 Hz)
+STAGE_GAP_S = 3.0  # statuses (1 Hz) further apart than this: the agent was down between
 EKF_SETTLE_S = 5.0  # EKF error counts from here: the filter starts from the launch point
 LOCK_MARGIN_M = 0.5  # the intensity a robot locks on is noisy
 
 
+def _track() -> Track:
+    return Track(TRACK_PERIOD_S)
+
+
 @dataclass
-class Track:
-    t: list[float] = field(default_factory=list)
-    xyz: list[tuple[float, float, float]] = field(default_factory=list)
+class StageRun:
+    """A stage a robot reported from ``t`` until ``until`` (sim s), with no gap between."""
+
+    t: float
+    until: float
+    stage: int
+
+
+def add_stage(runs: list[StageRun], t: float, stage: int) -> None:
+    """One stage report into a robot's runs: their number grows with what the robot does
+    (and with its restarts), not with time. A stage holds until the next one's report."""
+    last = runs[-1] if runs else None
+    if last is not None and t - last.until <= STAGE_GAP_S:
+        last.until = t
+        if stage == last.stage:
+            return
+    runs.append(StageRun(t, t, stage))
+
+
+def runs_json(runs: list[StageRun]) -> dict[str, list]:
+    """``{"t": [...], "until": [...], "stage": [...]}``, as trace.json stores the runs."""
+    return {"t": [r.t for r in runs], "until": [r.until for r in runs],
+            "stage": [r.stage for r in runs]}  # fmt: skip
+
+
+@dataclass
+class ErrorSum:
+    """The running sum behind an RMS: memory that does not grow with the run."""
+
+    n: int = 0
+    sq: float = 0.0
+
+    def add(self, err: float) -> None:
+        self.n += 1
+        self.sq += err * err
+
+    @property
+    def rms(self) -> float | None:
+        return math.sqrt(self.sq / self.n) if self.n else None
 
 
 @dataclass
@@ -40,12 +82,13 @@ class Watch:
     start_unix: float = 0.0  # the sim's tick 0, on the Unix clock: the CAN logs' zero
     ended: bool = False
     truth: dict[int, m.Truth] = field(default_factory=dict)
-    truth_track: dict[int, Track] = field(default_factory=lambda: defaultdict(Track))
-    ekf_track: dict[int, Track] = field(default_factory=lambda: defaultdict(Track))
-    stages: dict[int, list[tuple[float, int]]] = field(default_factory=lambda: defaultdict(list))
+    truth_track: dict[int, Track] = field(default_factory=lambda: defaultdict(_track))
+    truth_recent: dict[int, deque[m.Truth]] = field(default_factory=lambda: defaultdict(deque))
+    ekf_track: dict[int, Track] = field(default_factory=lambda: defaultdict(_track))
+    stages: dict[int, list[StageRun]] = field(default_factory=lambda: defaultdict(list))
     path_m: Counter[int] = field(default_factory=Counter)
     status: dict[int, m.AgentStatus] = field(default_factory=dict)
-    ekf_sq: dict[int, list[float]] = field(default_factory=lambda: defaultdict(list))
+    ekf_error: dict[int, ErrorSum] = field(default_factory=lambda: defaultdict(ErrorSum))
     acoustic: m.AcousticStats | None = None
     sim: m.SimStats | None = None
     locked_at: dict[int, tuple[float, int]] = field(default_factory=dict)  # target -> (t, by)
@@ -73,10 +116,11 @@ class Watch:
         if last is not None:
             self.path_m[tr.id] += math.dist(last.position_m, tr.position_m)
         self.truth[tr.id] = tr
-        track = self.truth_track[tr.id]
-        if not track.t or tr.t >= track.t[-1] + TRACK_PERIOD_S - 1e-6:
-            track.t.append(tr.t)
-            track.xyz.append(tr.position_m)
+        self.truth_track[tr.id].add(tr.t, tr.position_m)
+        recent = self.truth_recent[tr.id]
+        recent.append(tr)
+        while recent[0].t < tr.t - RECENT_S:
+            recent.popleft()
 
     def on_status(self, st: m.AgentStatus) -> None:
         self.status[st.id] = st
@@ -86,12 +130,11 @@ class Watch:
             if (st.id, t) not in self._locks_judged:
                 self._locks_judged.add((st.id, t))
                 self._judge_lock(st.id, t, self._truth_at(st.id, t))
-        self.stages[st.id].append((st.t, st.stage))
-        self.ekf_track[st.id].t.append(st.t)
-        self.ekf_track[st.id].xyz.append(st.position_m)
+        add_stage(self.stages[st.id], st.t, st.stage)
+        self.ekf_track[st.id].add(st.t, st.position_m)
         tr = self.truth.get(st.id)
         if tr is not None and st.t > EKF_SETTLE_S:
-            self.ekf_sq[st.id].append(math.dist(tr.position_m, st.position_m) ** 2)
+            self.ekf_error[st.id].add(math.dist(tr.position_m, st.position_m))
 
     def on_acoustic(self, stats: m.AcousticStats) -> None:
         self.acoustic = stats
@@ -119,14 +162,12 @@ class Watch:
                 self.locked_at[k] = (t, robot)
 
     def _truth_at(self, robot: int, t: float) -> tuple[float, float, float] | None:
-        """The robot's true position in the kept track nearest to time t."""
+        """The robot's true position nearest to time t: at full rate if t is recent."""
+        recent = self.truth_recent.get(robot)
+        if recent and recent[0].t <= t:
+            return min(recent, key=lambda tr: abs(tr.t - t)).position_m
         track = self.truth_track.get(robot)
-        if track is None or not track.t:
-            return None
-        i = bisect.bisect_left(track.t, t)  # the track's times only grow
-        if i == len(track.t) or (i > 0 and t - track.t[i - 1] <= track.t[i] - t):
-            i -= 1
-        return track.xyz[i]
+        return None if track is None else track.nearest(t)
 
     @property
     def all_locked(self) -> bool:

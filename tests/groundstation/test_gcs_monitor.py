@@ -52,7 +52,8 @@ def test_link_lost_after_five_seconds_of_silence_and_back():
     assert m.tick(106.0) == []  # said once
     assert kinds(m.feed(112.0, r.heartbeat(), S)) == ["back"]
     assert m.robots[3].link_state() == "up"
-    assert max(m.robots[3].heartbeat_gaps) == pytest.approx(12.0)
+    assert m.robots[3].max_heartbeat_gap == pytest.approx(12.0)
+    assert m.robots[3].heartbeats == 2
 
 
 def test_packet_loss_from_sequence_gaps_with_wrap():
@@ -195,3 +196,19 @@ def test_battery_and_depth_from_sys_status_and_position():
     robot = m.robots[4]
     assert robot.battery_v == 12.4 and robot.depth == 7.5 and robot.failed == []
     assert robot.as_json(0.3)["battery_v"] == 12.4
+
+
+def test_ten_hours_of_telemetry_keep_the_monitor_the_same_size():
+    m, r = Monitor(), Robot(1)
+    hb = r.heartbeat()
+    pos = r.frame("local_position_ned", 0, 1.0, 2.0, 3.0, 0.0, 0.0, 0.0)
+    for k in range(10 * 3600 * 4):  # 4 Hz positions, a heartbeat a second, for 10 hours
+        t = k / 4
+        m.feed(t, pos, S)
+        if k % 4 == 0:
+            m.feed(t, hb, S)
+            m.note(t, 1, "text", "a text a second")
+    robot = m.robots[1]
+    assert len(robot.track) <= 4096 and robot.track.t[-1] > 9.9 * 3600
+    assert len(m.log) == 2000 and m.counts["text"] == 36000
+    assert robot.heartbeats == 36000 and robot.max_heartbeat_gap == pytest.approx(1.0)

@@ -10,6 +10,7 @@ from matplotlib.image import imread
 
 from sim_bridge.mission import plots as mission_plots
 from sim_bridge.mission.plots import _stage_spans, plot_mission
+from sim_bridge.mission.watch import StageRun, add_stage, runs_json
 
 NAMES = ["tracks_3d.png", "top_view.png", "stage_timeline.png", "link_stats.png"]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -28,12 +29,15 @@ def robot(start, heading, stages, lost=()):
     for t0, t1 in lost:
         up &= (t[::2] < t0) | (t[::2] > t1)
     stage = np.repeat(stages, 60 // len(stages))
+    runs: list[StageRun] = []
+    for ts, s in zip(t[::2][up], stage[up], strict=True):
+        add_stage(runs, float(ts), int(s))
     return {
         "truth": {"t": t.tolist(), "xyz": xyz.tolist()},
         # off the truth across the track, not along it: a diagonal robot's estimate
         # shifted along its own line hid under it (matplotlib 3.9 left 3 pixels)
         "ekf": {"t": t[::2].tolist(), "xyz": (xyz[::2] + np.array([0.7, -0.7, 0.7])).tolist()},
-        "stage": {"t": t[::2][up].tolist(), "stage": stage[up].tolist()},
+        "stage": runs_json(runs),
         "lost": [list(span) for span in lost],
     }
 
@@ -110,10 +114,10 @@ def test_a_robot_that_never_reported_is_drawn(tmp_path, key):
     trace["robots"]["4"] = {
         "truth": {"t": [], "xyz": []},
         "ekf": {"t": [], "xyz": []},
-        "stage": {"t": [], "stage": []},
+        "stage": {"t": [], "until": [], "stage": []},
         "lost": [],
     }
-    trace["robots"]["1"][key] = {"t": [], "xyz": [], "stage": []}
+    trace["robots"]["1"][key] = {"t": [], "xyz": [], "until": [], "stage": []}
     for f in plot_mission(trace, tmp_path):
         read_png(f)
 
@@ -140,7 +144,7 @@ def no_locks(trace):
 
 def no_stages(trace):
     for rec in trace["robots"].values():
-        rec["stage"] = {"t": [], "stage": []}
+        rec["stage"] = {"t": [], "until": [], "stage": []}
 
 
 def no_links(trace):
@@ -178,8 +182,12 @@ def test_each_figure_draws_its_data(tmp_path, draw, remove, colours):
     assert all(n > 80 for n in gained), list(zip(colours, gained, strict=True))
 
 
-def test_stage_spans_merge_runs_and_break_at_gaps():
-    t = [0.0, 1.0, 2.0, 3.0, 10.0, 11.0]
-    spans = _stage_spans(t, [1, 1, 2, 2, 2, 1])
-    # the run of 2 stops one interval after t = 3 (the agent was down), then resumes at 10
-    assert spans == {1: [(0.0, 2.0), (11.0, 1.0)], 2: [(2.0, 2.0), (10.0, 1.0)]}
+def test_stage_runs_hold_until_the_next_report_and_break_at_gaps():
+    runs: list[StageRun] = []
+    for t, s in zip([0.0, 1.0, 2.0, 3.0, 10.0, 11.0], [1, 1, 2, 2, 2, 1], strict=True):
+        add_stage(runs, t, s)
+    # the run of 2 stops at its last report (t = 3: the agent was down), then resumes at 10
+    assert [(r.t, r.until, r.stage) for r in runs] == [
+        (0.0, 2.0, 1), (2.0, 3.0, 2), (10.0, 11.0, 2), (11.0, 11.0, 1)]  # fmt: skip
+    spans = _stage_spans(*runs_json(runs).values())
+    assert spans == {1: [(0.0, 2.0), (11.0, 0.0)], 2: [(2.0, 1.0), (10.0, 1.0)]}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from helpers import ONE_ROBOT
 
 from protocol import messages as m
@@ -55,3 +56,31 @@ def test_a_lock_made_where_no_target_is_does_not_count():
     w = _watch_with_a_pass_by_the_target()
     w.on_status(status_with_locks(2.0, 0.9, 5.0))  # nearest truth: 1.0 s, and the last one
     assert w.locked_at == {} and not w.all_locked
+
+
+def test_a_lock_older_than_the_full_rate_window_is_judged_on_the_kept_track():
+    w = _watch_with_a_pass_by_the_target()
+    for i in range(1, 40):  # 20 s more, far from the target: the pass leaves the window
+        w.on_truth(truth(1.0 + 0.5 * i, 60.0))
+    assert w.truth_recent[1][0].t > 0.5
+    w.on_status(status_with_locks(21.0, 0.6))
+    assert w.locked_at == {0: (0.6, 1)}
+
+
+def test_ten_hours_of_a_mission_keep_the_watch_the_same_size():
+    w = Watch(parse_scenario(ONE_ROBOT, "one.toml"), default_key())
+    sizes = []
+    for hour in range(10):
+        for k in range(3600 * 10):  # truth at 10 Hz
+            t = hour * 3600.0 + k / 10
+            w.on_truth(truth(t, 10.0))
+            if k % 10 == 0:  # a status a second, the stage changing every 10 min
+                stage = 1 + (k // 6000) % 2
+                st = m.AgentStatus(t, 1, stage, {}, m.AgentCounters(), (11.0, 50.0, 20.0), 0.1)
+                w.on_status(st)
+        sizes.append((len(w.truth_track[1]), len(w.ekf_track[1]), len(w.truth_recent[1])))
+    assert all(n <= 4096 for size in sizes for n in size[:2])
+    assert max(n for *_, n in sizes) <= 10 * 10 + 1  # RECENT_S of 10 Hz truth
+    assert len(w.stages[1]) == 60  # the stage runs: one per change, not one per status
+    assert w.ekf_error[1].rms == pytest.approx(1.0)
+    assert w.truth_track[1].t[-1] > 9.9 * 3600  # the kept track still reaches the end

@@ -162,12 +162,18 @@ def test_the_same_mission_twice_in_lockstep_is_the_same_bit_for_bit(twice):
     assert reports[0]["acoustic"]["outcomes"]["delivered"] > 10  # they did talk
     for rid in ("1", "2", "3"):
         a, b = (tr["robots"][rid] for tr in traces)
-        for track, values in (("truth", "xyz"), ("ekf", "xyz"), ("stage", "stage")):
+        for track, values, least in (
+            ("truth", "xyz", 10),
+            ("ekf", "xyz", 10),
+            ("stage", "stage", 1),
+        ):
             # before the last lock's tick, as for the CAN frames: an agent's goodbye status
             # at its stop races the launcher (36.2 s in one run, 36.34 in the other)
             n = sum(1 for t in a[track]["t"] if t < end)
-            assert n > 10 and a[track]["t"][:n] == b[track]["t"][:n], (rid, track)
+            assert n >= least and a[track]["t"][:n] == b[track]["t"][:n], (rid, track)
             assert a[track][values][:n] == b[track][values][:n], (rid, track)
+        runs = sum(1 for t in a["stage"]["until"] if t < end)  # ended before the last lock
+        assert a["stage"]["until"][:runs] == b["stage"]["until"][:runs], rid
         frames = [list(can.LogReader(o / "can" / f"robot{rid}.log.gz")) for o in outs]
         start = [r["start_unix"] for r in reports]
         assert _before(frames[0], end, start[0]) == _before(frames[1], end, start[1]), rid
