@@ -16,9 +16,12 @@ garbage on every key of every topic, ``--garbage-hz`` of it. Prints:
 - the garbage sent, and what the processes refused of it (agents, sim, emulator);
 - CAN frames lost per robot: sent by the agent and never reached the sim (the
   ``can_loss`` faults drop theirs after it: counted apart). At a time limit the sim ends
-  first, so the agents' last round, 4 frames, has nobody to take it;
-- memory: each process's resident size after the first 2 minutes of wall time and at
-  the end, and the slope of a line fitted to it (flat is what is wanted).
+  first, so the agents' last round, 4 frames, has nobody to take it. An agent SIGKILLed
+  by a fault counted its frames only up to its last status (1 Hz), so the ESC took more
+  than it said it sent (about 200 a second of lag): such a row says so;
+- memory: each process's resident size after the first 2 minutes of wall time and when
+  the sim ended, and the slope of a line fitted in between (flat is what is wanted); then
+  the peak while the launcher and the ground station write their reports and plots.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ from protocol.transport.zenoh_config import make_config
 WORLD = (600.0, 600.0, 100.0)
 ROBOTS = [(280.0 + 10 * i, 300.0, 20.0) for i in range(6)]
 TARGETS = [(40.0, 40.0, 60.0), (560.0, 560.0, 80.0)]
+KILLED_NOTE = "SIGKILLed: the frames after its last 1 Hz status were never counted by it"
 SETTLE_S = 120.0  # wall seconds before memory is judged: start-up, imports, caches
 
 
@@ -140,17 +144,22 @@ def _tracebacks(out: Path) -> dict[str, int]:
             if (n := p.read_text(errors="replace").count("Traceback"))}  # fmt: skip
 
 
-def _memory(run: MissionRun) -> list[tuple[str, float, float, float]]:
-    """(process, MB after SETTLE_S, MB at the end, MB per 10 min fitted) per pid."""
+def _memory(run: MissionRun) -> list[tuple[str, float, float, float, float]]:
+    """(process, MB after SETTLE_S, MB when the sim ended, MB per 10 min fitted in between,
+    MB at the peak after) per pid. The mission ends with the sim; after it the launcher
+    and the ground station import matplotlib and draw their plots, a one-off step."""
+    sim = [s for pid, s in run.cpu.rss.items() if run.cpu.names[pid] == "sim"]
+    end = sim[0][-1][0] if sim else float("inf")
     rows = []
     for pid, series in run.cpu.rss.items():
         t0 = series[0][0]
-        late = [(t, mb) for t, mb in series if t - t0 >= SETTLE_S]
+        late = [(t, mb) for t, mb in series if t - t0 >= SETTLE_S and t <= end]
         if len(late) < 3:
             continue  # a short-lived process (a restarted agent's first life, say)
         t, mb = np.array(late).T
         slope = float(np.polyfit(t - t[0], mb, 1)[0]) * 600.0
-        rows.append((run.cpu.names[pid], float(mb[0]), float(mb[-1]), slope))
+        after = max((mb for t, mb in series if t > end), default=float("nan"))
+        rows.append((run.cpu.names[pid], float(mb[0]), float(mb[-1]), slope, after))
     return sorted(rows)
 
 
@@ -197,13 +206,16 @@ def main() -> None:
         print("|---|---:|---:|---:|---:|")
         for rid, r in sorted(rep["robots"].items(), key=lambda kv: int(kv[0])):
             can = r["can"]
-            lost = can["sent_by_agent"] - can["taken_by_esc"]
+            lost = f"{can['sent_by_agent'] - can['taken_by_esc']}"
+            if -9 in r["process"]["exit_codes"]:  # its count stops at its last status
+                lost += f" ({KILLED_NOTE})"
             print(f"| {rid} | {can['sent_by_agent']} | {can['taken_by_esc']} | "
                   f"{sum(can['drops'].values())} | {lost} |")  # fmt: skip
-        print(f"\n| process | RSS after {SETTLE_S:.0f} s (MB) | at the end (MB) | MB / 10 min |")
-        print("|---|---:|---:|---:|")
-        for name, first, last, slope in _memory(run):
-            print(f"| {name} | {first:.1f} | {last:.1f} | {slope:+.2f} |")
+        print(f"\n| process | RSS after {SETTLE_S:.0f} s (MB) | when the sim ended (MB) | "
+              "MB / 10 min | peak after, writing the report (MB) |")  # fmt: skip
+        print("|---|---:|---:|---:|---:|")
+        for name, first, last, slope, after in _memory(run):
+            print(f"| {name} | {first:.1f} | {last:.1f} | {slope:+.2f} | {after:.1f} |")
 
 
 if __name__ == "__main__":
