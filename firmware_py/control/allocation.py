@@ -360,14 +360,15 @@ def setpoints(cmd: JetCommand, counter: int, enable: bool) -> list[ThrusterSetpo
 
     ``counter`` is the caller's running count, wrapped to the DBC's 4-bit alive counter.
     """
+    lo, hi = _THRUST_RANGE_N
+    thrust, yaw, pitch = cmd.thrust_n.tolist(), cmd.yaw_rad.tolist(), cmd.pitch_rad.tolist()
+    # plain floats: numpy's clip on a scalar costs 3 us, called 12 times a tick
     return [
         ThrusterSetpoint(
             thruster=i,
-            thrust_n=float(np.clip(cmd.thrust_n[i], *_THRUST_RANGE_N)),
-            yaw_deg=float(np.clip(math.degrees(cmd.yaw_rad[i]), -_YAW_RANGE_DEG, _YAW_RANGE_DEG)),
-            pitch_deg=float(
-                np.clip(math.degrees(cmd.pitch_rad[i]), -_PITCH_RANGE_DEG, _PITCH_RANGE_DEG)
-            ),
+            thrust_n=min(max(thrust[i], lo), hi),
+            yaw_deg=min(max(math.degrees(yaw[i]), -_YAW_RANGE_DEG), _YAW_RANGE_DEG),
+            pitch_deg=min(max(math.degrees(pitch[i]), -_PITCH_RANGE_DEG), _PITCH_RANGE_DEG),
             counter=counter % _COUNTER_MODULO,
             enable=bool(enable),
         )
