@@ -44,8 +44,13 @@ SAMPLES: dict[type, object] = {
             if src != dst
         ],
     ),
-    m.CanFrame: m.CanFrame(
-        0x5EED, 1234, 12.34, 0x110, False, False, False, False, 8, bytes(range(8))
+    m.CanFrames: m.CanFrames(  # a round of set-points
+        tuple(
+            m.CanFrame(
+                0x5EED, 1234 + j, 12.34, 0x110 + j, False, False, False, False, 8, bytes(range(8))
+            )
+            for j in range(4)
+        )
     ),
     m.AgentStatus: m.AgentStatus(
         12.34,

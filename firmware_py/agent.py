@@ -85,7 +85,7 @@ from protocol.thrusters import (
     FcHeartbeat,
     FcState,
 )
-from protocol.transport.can_bus import log_channel
+from protocol.transport.can_bus import log_channel, send_frames
 from protocol.transport.mavlink_link import check_sender
 
 log = logging.getLogger("asr.agent")
@@ -358,28 +358,30 @@ class Agent:
             state = FcState.ARMED if self.armed else FcState.STANDBY
         with self._can_lock:
             self._fc_counter = (self._fc_counter + 1) % 256
-            self._send_frame(thrusters.encode(FcHeartbeat(self._fc_counter, state)))
+            self._send_frames([thrusters.encode(FcHeartbeat(self._fc_counter, state))])
 
-    def _send_frame(self, frame: can.Message) -> None:
-        """One frame on the bus, counted and logged; the caller holds ``_can_lock``."""
+    def _send_frames(self, frames: list[can.Message]) -> None:
+        """Frames on the bus at once, counted and logged; the caller holds ``_can_lock``."""
         try:
-            self.bus.send(frame)
+            send_frames(self.bus, frames)
         except can.CanError:
-            self.can.send_errors += 1
+            self.can.send_errors += len(frames)
             return
-        self.can.sent += 1
+        self.can.sent += len(frames)
         if self.can_log is not None:
-            frame.timestamp, frame.is_rx = self.clock.unix(self.clock.t), False
-            frame.channel = self.can_channel
-            self.can_log(frame)
+            stamp = self.clock.unix(self.clock.t)
+            for frame in frames:
+                frame.timestamp, frame.is_rx, frame.channel = stamp, False, self.can_channel
+                self.can_log(frame)
 
     def _send_setpoints(self, jets: JetCommand, enable: bool) -> None:
         """One round of set-points, a frame per jet. The loop and the stall watchdog both
         send: a round, its rolling counter, the sent count and the log go under one lock."""
         with self._can_lock:
             self.counter = (self.counter + 1) % 16
-            for sp in setpoints(jets, self.counter, enable):
-                self._send_frame(thrusters.encode(sp))
+            self._send_frames(
+                [thrusters.encode(sp) for sp in setpoints(jets, self.counter, enable)]
+            )
 
     def _control(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         action = self.failsafes.action

@@ -132,6 +132,14 @@ class CanFrame(_Msg):
     data: bytes
 
 
+class CanFrames(_Msg):
+    """What one sample on a CAN key carries: the frames a sender put at once, in order
+    (a round of four set-points is one Zenoh put, not four; a single frame is a batch of
+    one). Their ``seq`` run on from one batch to the next."""
+
+    frames: tuple[CanFrame, ...]
+
+
 # Agent health for the launcher and the report.
 class LoopFigures(_Msg):
     rate_hz: float
@@ -266,7 +274,7 @@ MESSAGE_TYPES: tuple[type[_Msg], ...] = (
     AcousticTx,
     AcousticRx,
     AcousticStats,
-    CanFrame,
+    CanFrames,
     AgentStatus,
     SimStats,
     FaultCommand,

@@ -166,11 +166,11 @@ ACOUSTIC_STATS = Topic(
 # A robot's CAN bus, one key per direction, so that the mesh's access control can let the
 # flight controller (the agent) say only its side and the ESCs (the sim) only theirs.
 CAN_FC = Topic(
-    "can_fc", "can/{id}/fc", m.CanFrame, "agent (flight controller side)",
+    "can_fc", "can/{id}/fc", m.CanFrames, "agent (flight controller side)",
     "the ESCs (sim), bus tools", "CAN frames the flight controller sends: set-points, heartbeat",
 )  # fmt: skip
 CAN_ESC = Topic(
-    "can_esc", "can/{id}/esc", m.CanFrame, "sim (ESC side)", "the agent, bus tools",
+    "can_esc", "can/{id}/esc", m.CanFrames, "sim (ESC side)", "the agent, bus tools",
     "CAN frames the ESCs send: status, heartbeat",
 )  # fmt: skip
 AGENT_STATUS = Topic(

@@ -16,6 +16,7 @@ only when the bus is ``asr_zenoh``; they override configured values.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -64,6 +65,17 @@ def _bus(robot_id: int, **cfg: Any) -> can.BusABC:
     except (can.CanError, OSError, ValueError) as exc:
         where = f"interface {cfg.get('interface')}, channel {cfg.get('channel')}"
         raise CanBusError(f"CAN bus of robot {robot_id} ({where}): {exc}") from None
+
+
+def send_frames(bus: can.BusABC, msgs: Sequence[can.Message]) -> None:
+    """Send frames in order: at once where the bus can (``asr_zenoh``'s ``send_all``, one
+    Zenoh sample), else one by one (SocketCAN sends a frame a syscall anyway)."""
+    send_all = getattr(bus, "send_all", None)
+    if send_all is not None:
+        send_all(msgs)
+    else:
+        for msg in msgs:
+            bus.send(msg)
 
 
 def log_channel(bus: can.BusABC, robot_id: int) -> str:

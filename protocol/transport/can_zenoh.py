@@ -7,7 +7,7 @@ works on it::
     bus = can.Bus(interface="asr_zenoh", channel=3, side="fc")  # robot 3's, as its agent
     python -m can.logger -i asr_zenoh -c 3 --bus-kwargs key=out/mission/mission.key
 
-The channel is the robot id. A bus has two sides, each its own key (message ``CanFrame``),
+The channel is the robot id. A bus has two sides, each its own key (message ``CanFrames``),
 so that the mesh's access control can let each say only its own: ``fc``, the flight
 controller (the agent: ``asr/can/<id>/fc``), hears the ESCs; ``esc`` (the sim:
 ``asr/can/<id>/esc``) hears the flight controller; ``monitor`` (a bus tool, the default)
@@ -16,15 +16,18 @@ hears both and sends nothing. A Bus never hears its own frames unless
 as the robot's agent, ``esc`` as the sim, ``monitor`` as an observer) with the mission
 key ``key`` (a key file; the public development key if none). Frames keep their order
 per sender (Zenoh keeps order per publisher; the publisher is reliable and blocks rather
-than drops when its queue is full). Counters: ``rejected`` (payloads that are not a valid
-frame, dropped), ``lost`` (gaps in a sender's ``seq``), ``reordered`` (a ``seq`` at or
-below the last one seen), ``overflow`` (frames dropped, oldest first, because nobody read
-them).
+than drops when its queue is full). ``send_all`` puts several frames in one sample
+(``can_bus.send_frames`` does it for any Bus): a Zenoh put from Python costs more than
+encoding a frame, and a robot sends its four set-points at once. Counters: ``rejected``
+(payloads that are not a valid frame, dropped), ``lost`` (gaps in a sender's ``seq``),
+``reordered`` (a ``seq`` at or below the last one seen), ``overflow`` (frames dropped,
+oldest first, because nobody read them).
 """
 
 from __future__ import annotations
 
 import itertools
+import logging
 import os
 import random
 import threading
@@ -36,13 +39,14 @@ from typing import Any
 import can
 import zenoh
 
-from protocol.messages import CanFrame
+from protocol.messages import CanFrame, CanFrames
 from protocol.mission_key import default_key, load_key
-from protocol.topics import CAN_ESC, CAN_FC, MessageError
+from protocol.topics import CAN_ESC, CAN_FC
 from protocol.transport.mesh_auth import MeshAuth, agent_role
 from protocol.transport.zenoh_config import make_config
 
 SIDES = ("fc", "esc", "monitor")
+log = logging.getLogger("asr.can")
 
 Endpoints = Sequence[str] | str | None
 
@@ -146,7 +150,7 @@ class ZenohBus(can.BusABC):
                     # and a tick's ESC frames must reach the agent before the tick does
                 )
             for topic in theirs:
-                self._subs.append(topic.subscribe(session, self._on_frame, robot_id=self.channel,
+                self._subs.append(topic.subscribe(session, self._on_batch, robot_id=self.channel,
                                                   rejected=self._rejected))  # fmt: skip
         except Exception:
             if self._owns_session:
@@ -156,6 +160,10 @@ class ZenohBus(can.BusABC):
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Publish one frame; blocks while Zenoh's queue is full (``timeout`` is not used)."""
+        self.send_all((msg,))
+
+    def send_all(self, msgs: Sequence[can.Message]) -> None:
+        """Publish frames in one sample, in order, as ``send`` would one by one."""
         if self._closed:
             raise can.CanOperationError("asr_zenoh: bus is shut down")
         if self._pub is None:
@@ -164,46 +172,58 @@ class ZenohBus(can.BusABC):
                 "flight controller, side=esc as its ESCs"
             )
         with self._tx_lock:  # seq order is publish order
-            frame = CanFrame(
-                sender=self._sender,
-                seq=next(self._seq),
-                timestamp=time.time(),
-                arbitration_id=msg.arbitration_id,
-                is_extended_id=msg.is_extended_id,
-                is_remote_frame=msg.is_remote_frame,
-                is_error_frame=msg.is_error_frame,
-                is_fd=msg.is_fd,
-                dlc=msg.dlc,
-                data=bytes(msg.data),
-            )
-            self._pub.put(CAN_FC.encode(frame))  # either side's: one message type
+            now = time.time()
+            batch = CanFrames(tuple(
+                CanFrame(
+                    sender=self._sender,
+                    seq=next(self._seq),
+                    timestamp=now,
+                    arbitration_id=msg.arbitration_id,
+                    is_extended_id=msg.is_extended_id,
+                    is_remote_frame=msg.is_remote_frame,
+                    is_error_frame=msg.is_error_frame,
+                    is_fd=msg.is_fd,
+                    dlc=msg.dlc,
+                    data=bytes(msg.data),
+                )
+                for msg in msgs
+            ))  # fmt: skip
+            self._pub.put(CAN_FC.encode(batch))  # either side's: one message type
             if self.receive_own_messages:  # the other side's key: heard here, not off the mesh
-                self._on_frame(frame)
+                self._on_batch(batch)
 
     @property
     def rejected(self) -> int:
         """Payloads that are not a valid frame: not a CanFrame, or refused by can.Message."""
         return sum(self._rejected.values())
 
+    def _on_batch(self, batch: CanFrames) -> None:
+        # Runs on a Zenoh thread. A frame can.Message refuses is counted, and the rest of
+        # its batch still taken.
+        for f in batch.frames:
+            try:
+                self._on_frame(f)
+            except ValueError as exc:  # can.Message's own checks: well-formed but invalid
+                self._rejected[CAN_FC.name] += 1
+                if self._rejected[CAN_FC.name] == 1:
+                    log.warning("refused on channel %s: %s (the rest are counted)",
+                                self.channel, exc)  # fmt: skip
+
     def _on_frame(self, f: CanFrame) -> None:
-        # Runs on a Zenoh thread; ``subscribe`` counts a MessageError and drops it.
         own = f.sender == self._sender
-        try:
-            msg = can.Message(
-                timestamp=f.timestamp,
-                arbitration_id=f.arbitration_id,
-                is_extended_id=f.is_extended_id,
-                is_remote_frame=f.is_remote_frame,
-                is_error_frame=f.is_error_frame,
-                is_fd=f.is_fd,
-                dlc=f.dlc,
-                data=f.data,
-                channel=self.channel,
-                is_rx=not own,
-                check=True,
-            )
-        except ValueError as exc:  # can.Message's own checks: a well-formed but invalid frame
-            raise MessageError(CAN_FC.name, str(exc)) from None
+        msg = can.Message(
+            timestamp=f.timestamp,
+            arbitration_id=f.arbitration_id,
+            is_extended_id=f.is_extended_id,
+            is_remote_frame=f.is_remote_frame,
+            is_error_frame=f.is_error_frame,
+            is_fd=f.is_fd,
+            dlc=f.dlc,
+            data=f.data,
+            channel=self.channel,
+            is_rx=not own,
+            check=True,
+        )
         with self._cond:
             last = self._last_seq.get(f.sender)
             if last is None or f.seq > last:

@@ -25,6 +25,7 @@ import numpy as np
 from protocol import messages as m
 from protocol import topics as T
 from protocol.scenario import CanLoss, Scenario, SensorDropout, check_fault
+from protocol.transport.can_bus import send_frames
 from sim_bridge.world.clock import Barrier, Pacer
 from sim_bridge.world.esc import EscEmulator
 from sim_bridge.world.physics import Physics
@@ -165,8 +166,8 @@ class SimBridge:
             self._next_truth += 1.0 / self.opts.truth_hz
             self.publish_truth()
         for rid in self.ids:
-            for frame in self.escs[rid].due(self.t):
-                self.buses[rid].send(frame)
+            if frames := self.escs[rid].due(self.t):
+                send_frames(self.buses[rid], frames)
         self.announce()
 
     def publish_truth(self) -> None:

@@ -21,8 +21,8 @@ import zenoh
 from helpers import ROOT, mesh_endpoint
 
 from protocol import topics as T
-from protocol.messages import CanFrame
-from protocol.transport.can_bus import CanBusError, describe, open_bus
+from protocol.messages import CanFrame, CanFrames
+from protocol.transport.can_bus import CanBusError, describe, open_bus, send_frames
 from protocol.transport.can_zenoh import ZenohBus
 
 N_FRAMES = 10_000
@@ -30,7 +30,7 @@ PROBE, ACK = 0x7FF, 0x7FE  # handshake ids: frames sent before the link is up ar
 GARBAGE = [
     b"",
     b"\xc1not msgpack",
-    T.CAN_FC.encode(CanFrame(1, 0, 0.0, 5, False, False, False, False, 9, bytes(9))),
+    T.CAN_FC.encode(CanFrames((CanFrame(1, 0, 0.0, 5, False, False, False, False, 9, bytes(9)),))),
 ]
 
 
@@ -195,6 +195,45 @@ def test_garbage_on_the_can_key_is_counted_not_raised():
         bus.shutdown()
         other.shutdown()
         session.close()
+
+
+def test_a_batch_is_one_sample_in_order_and_a_bad_frame_in_it_costs_only_itself():
+    import zenoh
+
+    from protocol.transport.zenoh_config import make_config
+
+    session = zenoh.open(make_config(connect=[], listen=[]))
+    esc = ZenohBus(1, side="esc", session=session)
+    fc = ZenohBus(1, side="fc", session=session)
+    samples = []
+    counter = session.declare_subscriber(T.CAN_FC.key(1), lambda s: samples.append(s))
+    try:
+        send_frames(fc, [can.Message(arbitration_id=0x100 + j, is_extended_id=False,
+                                     data=[j]) for j in range(4)])  # fmt: skip
+        good = CanFrame(5, 0, 0.0, 0x42, False, False, False, False, 1, b"\x01")
+        bad = CanFrame(5, 1, 0.0, 0x43, False, False, False, False, 9, bytes(9))
+        session.put(T.CAN_FC.key(1), T.CAN_FC.encode(CanFrames((bad, good))))
+        got = [esc.recv(2.0) for _ in range(5)]
+        assert [m.arbitration_id for m in got] == [0x100, 0x101, 0x102, 0x103, 0x42]
+        assert esc.rejected == 1 and esc.recv(0.05) is None
+        deadline = time.monotonic() + 2.0
+        while len(samples) < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert len(samples) == 2  # four set-points in one put, the forged batch in another
+    finally:
+        counter.undeclare()
+        esc.shutdown()
+        fc.shutdown()
+        session.close()
+
+
+def test_send_frames_sends_one_by_one_on_any_other_bus():
+    with (
+        can.Bus(interface="virtual", channel="sf") as tx,
+        can.Bus(interface="virtual", channel="sf") as rx,
+    ):
+        send_frames(tx, [can.Message(arbitration_id=j, is_extended_id=False) for j in range(3)])
+        assert [rx.recv(1.0).arbitration_id for _ in range(3)] == [0, 1, 2]
 
 
 def test_receive_own_messages_and_shutdown():

@@ -80,9 +80,11 @@ GOLDEN = [
         b"\x92" + f(9.0) + b"\x91" + b"\x93\x01\x02\x82\xa9delivered\x03\xa9collision\x01",
     ),
     (
-        m.CanFrame(0x4000000000000005, 1, 0.5, 0x110, True, False, False, False, 8, bytes(8)),
-        # sender as uint 64 (0xcf); true 0xc3, false 0xc2
-        b"\x9a\xcf\x40\x00\x00\x00\x00\x00\x00\x05\x01"
+        m.CanFrames(
+            (m.CanFrame(0x4000000000000005, 1, 0.5, 0x110, True, False, False, False, 8, bytes(8)),)
+        ),
+        # a batch of one: [[frame]]; sender as uint 64 (0xcf); true 0xc3, false 0xc2
+        b"\x91\x91\x9a\xcf\x40\x00\x00\x00\x00\x00\x00\x05\x01"
         + f(0.5)
         + b"\xcd\x01\x10\xc3\xc2\xc2\xc2\x08\xc4\x08"
         + bytes(8),

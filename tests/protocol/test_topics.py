@@ -29,7 +29,9 @@ SAMPLES: dict[type, msgspec.Struct] = {
     m.AcousticTx: m.AcousticTx(1.0, 3, b"\x01\x02", 2, 30.0),
     m.AcousticRx: m.AcousticRx(1.2, 4, b"\x01\x02", 12.5),
     m.AcousticStats: m.AcousticStats(9.0, [m.LinkCounts(1, 2, {"delivered": 3, "collision": 1})]),
-    m.CanFrame: m.CanFrame(99, 1, 0.5, 0x110, False, False, False, False, 8, bytes(8)),
+    m.CanFrames: m.CanFrames(
+        (m.CanFrame(99, 1, 0.5, 0x110, False, False, False, False, 8, bytes(8)),)
+    ),
     m.AgentStatus: m.AgentStatus(
         2.0,
         1,

@@ -201,7 +201,7 @@ def _forgeries(t: float) -> list[tuple[str, bytes]]:
         msg = thrusters.encode(thrusters.ThrusterSetpoint(jet, 1.0, 0.0, 0.0, 0, True))
         frame = m.CanFrame(7, jet, time.time(), msg.arbitration_id, False, False, False, False,
                            msg.dlc, bytes(msg.data))  # fmt: skip
-        frames.append((T.CAN_FC.key(2), T.CAN_FC.encode(frame)))
+        frames.append((T.CAN_FC.key(2), T.CAN_FC.encode(m.CanFrames((frame,)))))
     fix = m.Fix(t, t - 0.1, FORGED_FIX, 0.5)
     return frames + [(T.FIX.key(2), T.FIX.encode(fix))] * 6
 
