@@ -269,6 +269,6 @@ def test_a_credentialed_agent_cannot_publish_as_another(disarmed, attacker):
     _unmoved(truth, status, before)
     senders = set()
     while not on_bus.empty():
-        senders.add(on_bus.get().sender)
+        senders.update(f.sender for f in on_bus.get().frames)
     assert 7 not in senders, "robot 1's set-points for robot 2 got in"
     assert its_truth.empty(), "an agent was sent the truth"
