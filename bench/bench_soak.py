@@ -20,8 +20,9 @@ garbage on every key of every topic, ``--garbage-hz`` of it. Prints:
   by a fault counted its frames only up to its last status (1 Hz), so the ESC took more
   than it said it sent (about 200 a second of lag): such a row says so;
 - memory: each process's resident size after the first 2 minutes of wall time and when
-  the sim ended, and the slope of a line fitted in between (flat is what is wanted); then
-  the peak while the launcher and the ground station write their reports and plots.
+  the sim ended, and the slope of a line fitted in between (flat is what is wanted), and
+  over each half of it (filling falls off, a leak keeps its slope); then the peak while
+  the launcher and the ground station write their reports and plots.
 """
 
 from __future__ import annotations
@@ -144,10 +145,17 @@ def _tracebacks(out: Path) -> dict[str, int]:
             if (n := p.read_text(errors="replace").count("Traceback"))}  # fmt: skip
 
 
-def _memory(run: MissionRun) -> list[tuple[str, float, float, float, float]]:
+def _slope(t: np.ndarray, mb: np.ndarray) -> float:
+    """MB per 10 min of a line fitted to the samples."""
+    return float(np.polyfit(t - t[0], mb, 1)[0]) * 600.0
+
+
+def _memory(run: MissionRun) -> list[tuple[str, float, float, float, float, float, float]]:
     """(process, MB after SETTLE_S, MB when the sim ended, MB per 10 min fitted in between,
-    MB at the peak after) per pid. The mission ends with the sim; after it the launcher
-    and the ground station import matplotlib and draw their plots, a one-off step."""
+    the same over its first and its second half, MB at the peak after) per pid. A slope
+    that falls from the first half to the second is start-up filling, not a leak. The
+    mission ends with the sim; after it the launcher and the ground station import
+    matplotlib and draw their plots, a one-off step."""
     sim = [s for pid, s in run.cpu.rss.items() if run.cpu.names[pid] == "sim"]
     end = sim[0][-1][0] if sim else float("inf")
     rows = []
@@ -157,9 +165,10 @@ def _memory(run: MissionRun) -> list[tuple[str, float, float, float, float]]:
         if len(late) < 3:
             continue  # a short-lived process (a restarted agent's first life, say)
         t, mb = np.array(late).T
-        slope = float(np.polyfit(t - t[0], mb, 1)[0]) * 600.0
+        half = len(t) // 2
+        slopes = [_slope(t[k], mb[k]) for k in (slice(None), slice(None, half), slice(half, None))]
         after = max((mb for t, mb in series if t > end), default=float("nan"))
-        rows.append((run.cpu.names[pid], float(mb[0]), float(mb[-1]), slope, after))
+        rows.append((run.cpu.names[pid], float(mb[0]), float(mb[-1]), *slopes, after))
     return sorted(rows)
 
 
@@ -211,11 +220,14 @@ def main() -> None:
                 lost += f" ({KILLED_NOTE})"
             print(f"| {rid} | {can['sent_by_agent']} | {can['taken_by_esc']} | "
                   f"{sum(can['drops'].values())} | {lost} |")  # fmt: skip
-        print(f"\n| process | RSS after {SETTLE_S:.0f} s (MB) | when the sim ended (MB) | "
-              "MB / 10 min | peak after, writing the report (MB) |")  # fmt: skip
-        print("|---|---:|---:|---:|---:|")
-        for name, first, last, slope, after in _memory(run):
-            print(f"| {name} | {first:.1f} | {last:.1f} | {slope:+.2f} | {after:.1f} |")
+        print(
+            f"\n| process | RSS after {SETTLE_S:.0f} s (MB) | when the sim ended (MB) | "
+            "MB / 10 min | first half | second half | peak after, writing the report (MB) |"
+        )
+        print("|---|---:|---:|---:|---:|---:|---:|")
+        for name, first, last, slope, early, later, after in _memory(run):
+            print(f"| {name} | {first:.1f} | {last:.1f} | {slope:+.2f} | {early:+.2f} | "
+                  f"{later:+.2f} | {after:.1f} |")  # fmt: skip
 
 
 if __name__ == "__main__":
