@@ -237,7 +237,7 @@ def _outcome_names(links: Iterable[Mapping[str, Any]]) -> list[str]:
 def _stage_spans(
     t: Sequence[float], until: Sequence[float], stage: Sequence[int]
 ) -> dict[int, list[tuple[float, float]]]:
-    """(start, width) spans per stage, from the runs the launcher kept (``Watch._stage``)."""
+    """(start, width) spans per stage, from the runs the launcher kept (``watch.add_stage``)."""
     spans: dict[int, list[tuple[float, float]]] = {}
     for t0, t1, s in zip(t, until, stage, strict=True):
         spans.setdefault(int(s), []).append((t0, t1 - t0))

@@ -119,7 +119,7 @@ def _robot(w: Watch, rid: int, facts: RobotFacts, gcs: Mapping[str, Any] | None)
     st = w.status.get(rid)
     c = m.summed(facts.earlier, st.counters) if st else facts.earlier
     sim = w.sim.robots.get(str(rid), {}) if w.sim else {}
-    err = w.ekf_error.get(rid)
+    rms = w.ekf_error[rid].rms if rid in w.ekf_error else None
     gcs_robot = (gcs or {}).get("robots", {}).get(str(rid))
     return {
         "loops": {
@@ -135,7 +135,7 @@ def _robot(w: Watch, rid: int, facts: RobotFacts, gcs: Mapping[str, Any] | None)
         },
         "final_stage": Stage(st.stage).name if st else None,
         "last_status_s": st.t if st else None,
-        "ekf_error_rms_m": round(err.rms, 3) if err and err.rms is not None else None,
+        "ekf_error_rms_m": None if rms is None else round(rms, 3),
         "path_length_m": round(w.path_m[rid], 1),
         "collisions": sim.get("collisions", 0),
         "can": _can(c.can, sim),
