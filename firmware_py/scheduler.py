@@ -14,7 +14,6 @@ A slipped task is not run twice to catch up: its next start is re-based on now.
 from __future__ import annotations
 
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -37,7 +36,9 @@ class Task:
     slips: int = 0
     first: float | None = None
     last: float | None = None
-    lateness: deque[float] = field(default_factory=lambda: deque(maxlen=WINDOW))
+    # the last WINDOW lateness samples, a ring (the status reads them once a second:
+    # converting a deque of 2 000 floats there cost more than the runs themselves)
+    lateness: np.ndarray = field(default_factory=lambda: np.zeros(WINDOW))
     worst_late: float = 0.0
     worst_run: float = 0.0
     total_run: float = 0.0
@@ -47,20 +48,30 @@ class Task:
         return 1.0 / self.rate_hz
 
     def figures(self) -> LoopFigures:
-        late = np.asarray(self.lateness) * 1e3 if self.lateness else np.zeros(1)
+        late = np.sort(self.lateness[: min(self.runs, WINDOW)] if self.runs else np.zeros(1))
+        median, p99 = _quantile(late, 0.5) * 1e3, _quantile(late, 0.99) * 1e3
         span = (self.last - self.first) if self.first is not None and self.last else 0.0
         rate = (self.runs - 1) / span if span > 0 else 0.0
         return LoopFigures(
             rate_hz=round(rate, 3),
             runs=self.runs,
-            lateness_median_ms=float(np.median(late)),
-            lateness_p99_ms=float(np.percentile(late, 99)),
+            lateness_median_ms=float(median),
+            lateness_p99_ms=float(p99),
             lateness_max_ms=self.worst_late * 1e3,
             overruns=self.overruns,
             slips=self.slips,
             run_mean_ms=1e3 * self.total_run / self.runs if self.runs else 0.0,
             run_max_ms=1e3 * self.worst_run,
         )
+
+
+def _quantile(ordered: np.ndarray, q: float) -> float:
+    """The q-quantile of sorted samples, interpolated as numpy's default (linear) does;
+    one sort serves both figures, where np.percentile costs 0.3 ms a call."""
+    h = (len(ordered) - 1) * q
+    lo = int(h)
+    hi = min(lo + 1, len(ordered) - 1)
+    return float(ordered[lo] + (h - lo) * (ordered[hi] - ordered[lo]))
 
 
 class Scheduler:
@@ -81,7 +92,7 @@ class Scheduler:
             late = max(0.0, now - task.next_due)
             if late >= 2 * task.period:
                 task.slips += 1
-            task.lateness.append(late)
+            task.lateness[task.runs % WINDOW] = late
             task.worst_late = max(task.worst_late, late)
             t0 = self.timer()
             task.run(now)
