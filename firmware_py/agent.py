@@ -10,7 +10,8 @@
 | heartbeat      | 1 Hz  | 5 ms   | CAN FcHeartbeat; MAVLink HEARTBEAT                            |
 | telemetry      | 10 Hz | 5 ms   | MAVLink: STATUSTEXT out; commands and service requests in;    |
 |                |       |        | the telemetry streams that are due (firmware_py.telemetry)    |
-| failsafe       | 10 Hz | 2 ms   | the failsafe rules but ``stall`` (the watchdog's)             |
+| failsafe       | 10 Hz | 2 ms   | the EKF's health; the failsafe rules but ``stall`` (the       |
+|                |       |        | watchdog's)                                                   |
 | status         | 1 Hz  | 5 ms   | loop figures and counters on the mesh                         |
 
 The modem tasks run on the stage's grid, around it (as ArduSub's update_receive and
@@ -283,7 +284,6 @@ class Agent:
     def _fast(self, t: float) -> None:
         self._sensors_in()
         self._can_in(t)
-        self.health.update(t, self.ekf)
         force, torque = self._control(t)
         self.jets = allocate(
             force,
@@ -504,7 +504,10 @@ class Agent:
 
     # ------------------------------------------------------------------ failsafes
     def _check_failsafes(self, t: float) -> None:
-        """Every rule but ``stall`` (the watchdog's), on agent time."""
+        """Every rule but ``stall`` (the watchdog's), on agent time. The EKF's health is
+        judged here, at the rules' rate: run every control tick, its Cholesky test cost as
+        much as an EKF prediction, and only the rules and the status read it."""
+        self.health.update(t, self.ekf)
         heard = self.mav.last_gcs_heartbeat if self.mav else None
         # the ground station lives in real time: its wall-clock silence, as an agent-time
         # "last ok"
