@@ -21,8 +21,10 @@ garbage on every key of every topic, ``--garbage-hz`` of it. Prints:
   than it said it sent (about 200 a second of lag): such a row says so;
 - memory: each process's resident size after the first 2 minutes of wall time and when
   the sim ended, and the slope of a line fitted in between (flat is what is wanted), and
-  over each half of it (filling falls off, a leak keeps its slope); then the peak while
-  the launcher and the ground station write their reports and plots.
+  over each half of it (filling falls off, a leak keeps its slope), and the anonymous
+  part's slope over the second half (heaps, stacks, buffers: what a leak grows; the rest
+  is library pages read in as first used); then the peak while the launcher and the
+  ground station write their reports and plots.
 """
 
 from __future__ import annotations
@@ -150,25 +152,28 @@ def _slope(t: np.ndarray, mb: np.ndarray) -> float:
     return float(np.polyfit(t - t[0], mb, 1)[0]) * 600.0
 
 
-def _memory(run: MissionRun) -> list[tuple[str, float, float, float, float, float, float]]:
+def _memory(run: MissionRun) -> list[tuple[str, float, float, float, float, float, float, float]]:
     """(process, MB after SETTLE_S, MB when the sim ended, MB per 10 min fitted in between,
-    the same over its first and its second half, MB at the peak after) per pid. A slope
-    that falls from the first half to the second is start-up filling, not a leak. The
-    mission ends with the sim; after it the launcher and the ground station import
+    the same over its first and its second half, the anonymous part's over the second
+    half, MB at the peak after) per pid. A slope that falls from the first half to the
+    second is start-up filling, not a leak; so is a file-backed part that grows while the
+    anonymous part stays flat (library pages read in as first used, bounded by the files).
+    The mission ends with the sim; after it the launcher and the ground station import
     matplotlib and draw their plots, a one-off step."""
     sim = [s for pid, s in run.cpu.rss.items() if run.cpu.names[pid] == "sim"]
     end = sim[0][-1][0] if sim else float("inf")
     rows = []
     for pid, series in run.cpu.rss.items():
         t0 = series[0][0]
-        late = [(t, mb) for t, mb in series if t - t0 >= SETTLE_S and t <= end]
+        late = [row for row in series if row[0] - t0 >= SETTLE_S and row[0] <= end]
         if len(late) < 3:
             continue  # a short-lived process (a restarted agent's first life, say)
-        t, mb = np.array(late).T
-        half = len(t) // 2
-        slopes = [_slope(t[k], mb[k]) for k in (slice(None), slice(None, half), slice(half, None))]
-        after = max((mb for t, mb in series if t > end), default=float("nan"))
-        rows.append((run.cpu.names[pid], float(mb[0]), float(mb[-1]), *slopes, after))
+        t, mb, anon = np.array(late).T
+        first, second = slice(None, len(t) // 2), slice(len(t) // 2, None)
+        slopes = [_slope(t[k], mb[k]) for k in (slice(None), first, second)]
+        after = max((row[1] for row in series if row[0] > end), default=float("nan"))
+        rows.append((run.cpu.names[pid], float(mb[0]), float(mb[-1]), *slopes,
+                     _slope(t[second], anon[second]), after))  # fmt: skip
     return sorted(rows)
 
 
@@ -222,12 +227,13 @@ def main() -> None:
                   f"{sum(can['drops'].values())} | {lost} |")  # fmt: skip
         print(
             f"\n| process | RSS after {SETTLE_S:.0f} s (MB) | when the sim ended (MB) | "
-            "MB / 10 min | first half | second half | peak after, writing the report (MB) |"
+            "MB / 10 min | first half | second half | anonymous, second half | "
+            "peak after, writing the report (MB) |"
         )
-        print("|---|---:|---:|---:|---:|---:|---:|")
-        for name, first, last, slope, early, later, after in _memory(run):
+        print("|---|---:|---:|---:|---:|---:|---:|---:|")
+        for name, first, last, slope, early, later, anon, after in _memory(run):
             print(f"| {name} | {first:.1f} | {last:.1f} | {slope:+.2f} | {early:+.2f} | "
-                  f"{later:+.2f} | {after:.1f} |")  # fmt: skip
+                  f"{later:+.2f} | {anon:+.2f} | {after:.1f} |")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -208,13 +208,20 @@ def process_cpu_s(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK  # fields 14 and 15: utime, stime
 
 
-def process_rss_mb(pid: int) -> float | None:
-    """Resident memory of a live process, MB, from /proc."""
-    status = _read(f"/proc/{pid}/status") or ""
-    for line in status.splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return None
+def process_memory_mb(pid: int) -> tuple[float, float] | None:
+    """Resident memory of a live process, MB, from /proc: (all of it, the anonymous part).
+
+    The rest is pages of mapped files, the libraries' code and data read in as they are
+    first used, which the kernel may drop again: bounded by the files' size. The
+    anonymous part (heaps, stacks, buffers) is what a leak grows."""
+    fields = {}
+    for line in (_read(f"/proc/{pid}/status") or "").splitlines():
+        name, _, value = line.partition(":")
+        if name in ("VmRSS", "RssAnon"):
+            fields[name] = int(value.split()[0]) / 1024
+    if len(fields) < 2:
+        return None
+    return fields["VmRSS"], fields["RssAnon"]
 
 
 def children(pid: int) -> set[int]:
@@ -243,20 +250,20 @@ def process_name(pid: int) -> str | None:
 
 @dataclass
 class CpuSamples:
-    """CPU seconds and resident memory (MB) of each process over the wall clock
-    (``time.time``), by pid."""
+    """CPU seconds and resident memory (MB: all of it, and its anonymous part) of each
+    process over the wall clock (``time.time``), by pid."""
 
     names: dict[int, str] = field(default_factory=dict)
     series: dict[int, list[tuple[float, float]]] = field(default_factory=dict)
-    rss: dict[int, list[tuple[float, float]]] = field(default_factory=dict)
+    rss: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)
 
     def take(self, pid: int, name: str, now: float) -> None:
-        cpu, mb = process_cpu_s(pid), process_rss_mb(pid)
+        cpu, mb = process_cpu_s(pid), process_memory_mb(pid)
         if cpu is not None:
             self.names.setdefault(pid, name)
             self.series.setdefault(pid, []).append((now, cpu))
         if mb is not None:
-            self.rss.setdefault(pid, []).append((now, mb))
+            self.rss.setdefault(pid, []).append((now, *mb))
 
     def sample(self, root: int) -> None:
         now = time.time()
