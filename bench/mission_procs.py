@@ -258,12 +258,12 @@ class CpuSamples:
     rss: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)
 
     def take(self, pid: int, name: str, now: float) -> None:
-        cpu, mb = process_cpu_s(pid), process_memory_mb(pid)
+        cpu, mem = process_cpu_s(pid), process_memory_mb(pid)
         if cpu is not None:
             self.names.setdefault(pid, name)
             self.series.setdefault(pid, []).append((now, cpu))
-        if mb is not None:
-            self.rss.setdefault(pid, []).append((now, *mb))
+        if mem is not None:
+            self.rss.setdefault(pid, []).append((now, *mem))
 
     def sample(self, root: int) -> None:
         now = time.time()

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
-from firmware_py.scheduler import Scheduler, Task
+from firmware_py.scheduler import WINDOW, Scheduler, Task
 
 
 class FakeWall:
@@ -74,3 +75,19 @@ def test_a_slipped_task_is_not_run_twice_to_catch_up():
     assert n == [0.0, 1.0]
     assert t.slips == 1
     assert t.next_due == pytest.approx(1.1)
+
+
+def test_lateness_figures_are_numpys_percentiles_of_the_last_window():
+    """Median and p99 over the newest WINDOW runs only, once the ring has wrapped."""
+    t = Task("t", 1.0, 1.0, lambda now: None)
+    s = Scheduler([t])
+    s.start(0.0)
+    late = np.random.default_rng(0).uniform(0.0, 0.5, WINDOW + 700)
+    for k, d in enumerate(late):
+        s.run_due(k + d)  # due at k, started d later
+    kept = late[-WINDOW:] * 1e3
+    f = t.figures()
+    assert f.runs == len(late)
+    assert f.lateness_median_ms == pytest.approx(np.median(kept), rel=1e-12)
+    assert f.lateness_p99_ms == pytest.approx(np.percentile(kept, 99), rel=1e-12)
+    assert f.lateness_max_ms == pytest.approx(late.max() * 1e3)
