@@ -239,8 +239,8 @@ class Brain:
         """Enough recent readings taken here (within 2 arrive_m) say lock, on the lower
         confidence bound of their geometric mean (fading is a factor: its mean in dB is what
         averages out)."""
-        if self._confirm == 1:
-            return True  # the reading that reached the lock level is enough
+        if self.signal.fading_db == 0.0:
+            return True  # the reading that reached the lock level is enough (the paper's rule)
         near = 2 * self.prm.arrive_m
         here = [v for q, v in self._recent if math.dist(q, p) <= near][-self._confirm :]
         if len(here) < self._confirm:

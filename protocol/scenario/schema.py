@@ -198,7 +198,8 @@ class SearchParams(_Table):
     # A lock needs this many recent readings taken within 2 * arrive_m of the robot whose
     # geometric mean, less 1.645 times its spread (fading_db / sqrt(n)), reaches the lock
     # level: one faded reading must not lock a target metres away. Unset: ceil(fading_db^2),
-    # at least 1 (1 without fading: a reading reaching the level locks, as the paper has it).
+    # at least 1. Without fading a reading reaching the level locks, as the paper has it;
+    # with any fading even a single reading is judged on its bound.
     lock_confirm: int | None = None
     # motion
     arrive_m: float = 0.5

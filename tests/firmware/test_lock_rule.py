@@ -45,3 +45,14 @@ def test_readings_taken_elsewhere_do_not_confirm():
     for k in range(8):
         b.step(BrainInput(k * 0.5, np.array([50.0 + 2 * k, 50.0, 50.0]), 0.0, 90.0, None, 10.0))
     assert not any(e.kind is EventKind.LOCK for e in b.events)
+
+
+def test_with_a_little_fading_one_reading_must_clear_the_bound_too():
+    """At 1 dB ceil(fading^2) is one reading, but that reading is still judged on its lower
+    bound (level x 10^(1.645 / 10), 73 for 50): a fade of +1 dB on a robot just outside the
+    lock radius must not lock (it did, and in the noise sweep half the runs at 1 dB failed,
+    their robots believing a target locked that was not)."""
+    assert locks(brain(1.0), [10.0, 55.0, 10.0]) == 0
+    assert locks(brain(1.0), [10.0, 72.0, 10.0]) == 0
+    assert locks(brain(1.0), [10.0, 74.0]) == 1
+    assert locks(brain(3.0, lock_confirm=1), [10.0, 55.0, 10.0]) == 0  # set, the same
