@@ -36,8 +36,8 @@ class Task:
     slips: int = 0
     first: float | None = None
     last: float | None = None
-    # the last WINDOW lateness samples, a ring (the status reads them once a second:
-    # converting a deque of 2 000 floats there cost more than the runs themselves)
+    # the last WINDOW lateness samples, a ring: the 1 Hz status reads every task's, and
+    # converting eight deques of 2 000 floats for numpy took it 7 ms
     lateness: np.ndarray = field(default_factory=lambda: np.zeros(WINDOW))
     worst_late: float = 0.0
     worst_run: float = 0.0
