@@ -41,7 +41,7 @@ from bench.mission_procs import (
 )
 from protocol import messages as m
 from protocol import topics as T
-from protocol.mission_key import write_key
+from protocol.mission_key import load_key, write_key
 from sim_bridge.mission.procs import free_port
 
 NS = (6, 9, 12, 15, 18, 21)
@@ -148,7 +148,7 @@ def measure(n: int, seconds: float, tmp: Path) -> Row:
     ep = f"tls/127.0.0.1:{free_port()}"
     with Procs() as procs:
         start_swarm(procs, path, range(1, n + 1), ep, key)
-        with Mesh(ep, (T.AGENT_STATUS, T.SIM_STATS)) as mesh:
+        with Mesh(ep, (T.AGENT_STATUS, T.SIM_STATS), load_key(key)) as mesh:
             up = wait_up(mesh, n, timeout_s=30.0 + 3.0 * n)
             if up < n:
                 return Row(n, up)
