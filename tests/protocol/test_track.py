@@ -56,3 +56,18 @@ def test_an_earlier_point_is_ignored_and_json_is_plain_lists():
 def test_a_bad_track_is_refused(period, capacity):
     with pytest.raises(ValueError, match="Track needs"):
         Track(period, capacity)
+
+
+def test_records_that_begin_a_sample_apart_keep_the_same_points_after_the_first():
+    """Slots lie on a fixed grid: a listener that missed the first sample of a run (it
+    began at 0.02 s, not 0.0) keeps the same points from the next slot on, through a
+    halving too (with a period after the last point kept, every later point moved)."""
+    times = [round(0.02 * k, 2) for k in range(5000)]
+    a, b = Track(0.5, capacity=64), Track(0.5, capacity=64)
+    for t in times:
+        a.add(t, (t, 0.0, 0.0))
+    for t in times[1:]:
+        b.add(t, (t, 0.0, 0.0))
+    assert a.period_s == b.period_s > 0.5  # both halved
+    assert a.t[0] == 0.0 and b.t[0] == 0.02
+    assert a.t[1:].tolist() == b.t[1:].tolist()

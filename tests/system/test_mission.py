@@ -162,16 +162,20 @@ def test_the_same_mission_twice_in_lockstep_is_the_same_bit_for_bit(twice):
     assert reports[0]["acoustic"]["outcomes"]["delivered"] > 10  # they did talk
     for rid in ("1", "2", "3"):
         a, b = (tr["robots"][rid] for tr in traces)
-        for track, values, least in (
-            ("truth", "xyz", 10),
-            ("ekf", "xyz", 10),
-            ("stage", "stage", 1),
-        ):
+        for track in ("truth", "ekf"):
             # before the last lock's tick, as for the CAN frames: an agent's goodbye status
-            # at its stop races the launcher (36.2 s in one run, 36.34 in the other)
-            n = sum(1 for t in a[track]["t"] if t < end)
-            assert n >= least and a[track]["t"][:n] == b[track]["t"][:n], (rid, track)
-            assert a[track][values][:n] == b[track][values][:n], (rid, track)
+            # at its stop races the launcher (36.2 s in one run, 36.34 in the other). The
+            # launcher may miss a run's first sample (it joins as the sim starts: 0.02 s
+            # in one CI run), which changes only the first point its record keeps
+            # (protocol.track); every point both records kept must be the same
+            ta, tb = (dict(zip(tr[track]["t"], tr[track]["xyz"], strict=True)) for tr in (a, b))
+            n = sum(1 for t in ta if t < end)
+            common = [t for t in ta if t < end and t in tb]
+            assert n >= 10 and len(common) >= n - 1, (rid, track)
+            assert [ta[t] for t in common] == [tb[t] for t in common], (rid, track)
+        n = sum(1 for t in a["stage"]["t"] if t < end)
+        assert n >= 1 and a["stage"]["t"][:n] == b["stage"]["t"][:n], rid
+        assert a["stage"]["stage"][:n] == b["stage"]["stage"][:n], rid
         runs = sum(1 for t in a["stage"]["until"] if t < end)  # ended before the last lock
         assert a["stage"]["until"][:runs] == b["stage"]["until"][:runs], rid
         frames = [list(can.LogReader(o / "can" / f"robot{rid}.log.gz")) for o in outs]
