@@ -169,7 +169,7 @@ def test_the_same_mission_twice_in_lockstep_is_the_same_bit_for_bit(twice):
             # in one CI run), which changes only the first point its record keeps
             # (protocol.track); every point both records kept must be the same
             ta, tb = (dict(zip(tr[track]["t"], tr[track]["xyz"], strict=True)) for tr in (a, b))
-            n = sum(1 for t in ta if t < end)
+            n = max(sum(1 for t in times if t < end) for times in (ta, tb))
             common = [t for t in ta if t < end and t in tb]
             assert n >= 10 and len(common) >= n - 1, (rid, track)
             assert [ta[t] for t in common] == [tb[t] for t in common], (rid, track)
