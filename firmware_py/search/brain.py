@@ -19,7 +19,7 @@ frame is accepted in, so a replay is refused at any age.
 from __future__ import annotations
 
 import math
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -39,6 +39,7 @@ from firmware_py.search.auction import Ref
 from firmware_py.search.capture import Capture
 from firmware_py.search.evaluation import SignalHistory, fitness
 from firmware_py.search.knowledge import Knowledge
+from firmware_py.search.lock_test import LockTest
 from firmware_py.search.memory import VisitedCells
 from firmware_py.search.outbox import Outbox, rules_for
 from firmware_py.search.schedule import paced, pacer_for
@@ -57,7 +58,6 @@ from protocol import acoustic as ac
 from protocol.scenario import SearchParams
 
 DEDUP_S = 2 * ac.WINDOW_S
-LOCK_Z = 1.645  # the lock's confidence: one-sided 95%
 ANNOUNCE_PERIODS = 10  # a lock is repeated with STATUS for at most this many periods
 
 
@@ -128,9 +128,10 @@ class Brain:
         # our locks still announced: the LOCKED fields, the count we knew, until when
         self._announcing: dict[Ref, tuple[dict[str, Any], int, float]] = {}
         self._latest: float | None = None
-        self._recent: deque[tuple[Vec, float]] = deque()  # the lock's readings
         self._position = np.zeros(3)
         self._now = 0.0
+        self.lock_test = LockTest(self.signal.lock, self.signal.fading_db,
+                                  self._lock_confirm(), 2 * self.prm.arrive_m)  # fmt: skip
         self._derive()
 
     def retune(self, params: SearchParams) -> None:
@@ -149,8 +150,11 @@ class Brain:
 
     def _derive(self) -> None:
         self._sensed_radius = self.prm.sensed_fraction * self.notice_radius
-        self._confirm = self.prm.lock_confirm or max(1, math.ceil(self.signal.fading_db**2))
-        self._recent = deque(self._recent, maxlen=3 * self._confirm)
+        self.lock_test.configure(self._lock_confirm(), 2 * self.prm.arrive_m)
+
+    def _lock_confirm(self) -> int:
+        """Readings the lock's first look takes: ``lock_confirm``, or ⌈fading²⌉."""
+        return self.prm.lock_confirm or max(1, math.ceil(self.signal.fading_db**2))
 
     # ------------------------------------------------------------------ the step
     def step(self, inp: BrainInput) -> BrainOutput:
@@ -235,21 +239,6 @@ class Brain:
             else:
                 self._send(ac.Locked, **fields)
 
-    def _lock_confirmed(self, p: Vec) -> bool:
-        """Enough recent readings taken here (within 2 arrive_m) say lock, on the lower
-        confidence bound of their geometric mean (fading is a factor: its mean in dB is what
-        averages out)."""
-        if self.signal.fading_db == 0.0:
-            return True  # the reading that reached the lock level is enough (the paper's rule)
-        near = 2 * self.prm.arrive_m
-        here = [v for q, v in self._recent if math.dist(q, p) <= near][-self._confirm :]
-        if len(here) < self._confirm:
-            return False
-        mean_log = sum(math.log(max(v, 1e-6)) for v in here) / len(here)
-        # its one-sided 95% lower bound, so a robot just outside the lock radius rarely locks
-        spread = self.signal.fading_db * math.log(10.0) / 10.0 / math.sqrt(len(here))
-        return mean_log - LOCK_Z * spread >= math.log(self.signal.lock)
-
     def _claim(self) -> None:
         """The spheres of the targets other alliances hold, kept out of the cruise."""
         if not self.cruise.shares_memory:
@@ -270,8 +259,8 @@ class Brain:
 
     def _on_intensity(self, p: Vec, s: float, t: float) -> None:
         """React to a reading ``s`` (already less what locked targets explain)."""
-        self._recent.append((p, s))
-        if s >= self.signal.lock and self._lock_confirmed(p):
+        self.lock_test.add(p, s)
+        if s >= self.signal.lock and self.lock_test.confirms(p, self.alliances.current):
             ref = self.alliance.ref if self.alliance else self.alliances.new_ref()
             self._lock(ref, p, s, t)
             return
@@ -363,6 +352,7 @@ class Brain:
         iterations = self.capture.iteration if self.capture else 0
         evaluations = self.capture.evaluations if self.capture else 0
         self._note_lock(ref, p)
+        self.lock_test.locked()
         until = t + ANNOUNCE_PERIODS * self.prm.status_period_s
         self._announcing[ref] = (fields, self._known_locks(), until)
         self._event(

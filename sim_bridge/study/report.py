@@ -69,6 +69,7 @@ def method_block(runs: list[RunResult]) -> dict[str, object]:
         "frames_delivered": int(sum(r.frames_delivered for r in runs)),
         "alliances": {"total": int(sum(r.alliances for r in runs))},
         "give_ups": {"total": int(sum(r.give_ups for r in runs))},
+        "false_locks": {"total": int(sum(r.false_locks for r in runs))},
         "capture_efficiency": {"median": _median(efficiency, 3) if efficiency else None},
         "runs_detail": [_run_record(r) for r in sorted(runs, key=lambda r: r.seed)],
     }
@@ -172,6 +173,7 @@ def markdown_table(
         "Collisions (median / total)",
         "Evaluations",
         "Alliances / give-ups",
+        "False locks",
         "Capture efficiency",
         "Frames delivered/offered",
     ]
@@ -199,6 +201,7 @@ def markdown_table(
                 f"{c['median']:g} / {c['total']}",
                 f"{b['evaluations']['median']:g}",
                 f"{b['alliances']['total']} / {b['give_ups']['total']}",
+                f"{b['false_locks']['total']}",
                 "–" if eff is None else f"{eff:.2f}",
                 f"{b['frames_delivered']} / {b['frames_offered']}",
             ]
@@ -230,6 +233,9 @@ def markdown_table(
         "measurements of every member of every alliance, median over runs.",
         "- Alliances / give-ups: totals over runs of the alliances formed, locked or not, and "
         "of those that reached the iteration limit without a lock.",
+        "- False locks: total over runs of locks claimed where no target was within the lock "
+        "radius (judged from truth); a robot that believes one goes on with that target "
+        "explained away.",
         "- Capture efficiency: the locking robot's path from its alliance's start to the "
         "lock, over the straight distance from where it was then to the target (1 is "
         "straight there); per run the median over its locked targets, then the median over "

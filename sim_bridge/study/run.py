@@ -59,6 +59,7 @@ class RunResult:
     frames_delivered: int = 0  # of those, the pairs that arrived
     alliances: int = 0  # alliances formed, locked or not
     give_ups: int = 0  # alliances that reached max_iterations without a lock
+    false_locks: int = 0  # locks claimed with no target within the lock radius (truth)
     capture_efficiency: float | None = None  # median over locked targets; None: none locked
     trace: list[list[list[float]]] = field(default_factory=list)  # [time][robot][xyz]
     # 'robot r, target o.n' -> [(iteration, best fitness)]
@@ -106,6 +107,7 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
     lock_r = radius_for(sc.signal.lock, sc.signal) + 0.5
     locked_at: list[float | None] = [None] * len(sc.targets)
     efficiency: list[float] = []
+    false_locks = 0
     began: dict[int, tuple[float, Vec]] = {}  # robot -> (path so far, position) at alliance start
     trace: list[list[list[float]]] = []
     next_trace = 0.0
@@ -140,6 +142,7 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
                     began[i] = (float(swarm.path_m[i]), swarm.p[i].copy())
                 elif ev.kind is EventKind.LOCK:
                     k = _target_at(swarm, i, lock_r)
+                    false_locks += k is None
                     if k is not None and locked_at[k] is None:
                         locked_at[k] = t
                         if i in began:
@@ -176,6 +179,7 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
         give_ups=len(
             {e.data["ref"] for b in brains for e in b.events if e.kind is EventKind.GIVE_UP}
         ),
+        false_locks=false_locks,
         capture_efficiency=float(np.median(efficiency)) if efficiency else None,
         trace=trace,
         fitness_curves=_fitness_curves(brains),

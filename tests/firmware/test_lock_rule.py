@@ -32,7 +32,7 @@ def test_with_fading_one_reading_does_not_lock():
 
 
 def test_with_fading_nine_readings_whose_lower_bound_clears_the_level_lock():
-    # 9 readings at 3 dB: the bound is the geometric mean less 1.645 dB
+    # 9 readings at 3 dB, the first look: the bound is the geometric mean less 1.96 dB
     assert locks(brain(3.0), [80.0] * 8) == 0  # one short
     assert locks(brain(3.0), [80.0] * 9) == 1
     assert locks(brain(3.0), [60.0] * 9) == 0  # 60 is 0.8 dB above 50: not enough
@@ -49,10 +49,10 @@ def test_readings_taken_elsewhere_do_not_confirm():
 
 def test_with_a_little_fading_one_reading_must_clear_the_bound_too():
     """At 1 dB ceil(fading^2) is one reading, but that reading is still judged on its lower
-    bound (level x 10^(1.645 / 10), 73 for 50): a fade of +1 dB on a robot just outside the
-    lock radius must not lock (it did, and in the noise sweep half the runs at 1 dB failed,
-    their robots believing a target locked that was not)."""
+    bound (at the first look, level x 10^(1.96 / 10): 78.5 for 50). A fade of +1 dB on a
+    robot just outside the lock radius must not lock (it did, and in the noise sweep half
+    the runs at 1 dB failed, their robots believing a target locked that was not)."""
     assert locks(brain(1.0), [10.0, 55.0, 10.0]) == 0
-    assert locks(brain(1.0), [10.0, 72.0, 10.0]) == 0
-    assert locks(brain(1.0), [10.0, 74.0]) == 1
+    assert locks(brain(1.0), [10.0, 78.0, 10.0]) == 0
+    assert locks(brain(1.0), [10.0, 79.0]) == 1
     assert locks(brain(3.0, lock_confirm=1), [10.0, 55.0, 10.0]) == 0  # set, the same

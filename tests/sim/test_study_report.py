@@ -60,7 +60,8 @@ def test_block_keeps_every_key_and_adds_the_new_ones():
             capture_efficiency=0.5),
         run("iabc", 1, 200.0, frames_offered=10, frames_delivered=10, alliances=1,
             capture_efficiency=0.9),
-        run("iabc", 2, LIMIT, frames_offered=5, frames_delivered=0, alliances=3, give_ups=3),
+        run("iabc", 2, LIMIT, frames_offered=5, frames_delivered=0, alliances=3, give_ups=3,
+            false_locks=1),
     ]  # fmt: skip
     b = report.method_block(rs)
     assert set(b) > OLD_KEYS
@@ -73,6 +74,7 @@ def test_block_keeps_every_key_and_adds_the_new_ones():
     assert isinstance(b["frames_offered"], int)
     assert b["alliances"] == {"total": 6}
     assert b["give_ups"] == {"total": 4}
+    assert b["false_locks"] == {"total": 1}
     assert b["capture_efficiency"] == {"median": 0.7}  # over the two runs that have one
     detail = b["runs_detail"]
     assert [d["seed"] for d in detail] == [0, 1, 2]
@@ -93,6 +95,7 @@ def test_block_keeps_every_key_and_adds_the_new_ones():
         "frames_delivered": 0,
         "alliances": 3,
         "give_ups": 3,
+        "false_locks": 1,
         "capture_efficiency": None,
         "lock_positions": [],
     }

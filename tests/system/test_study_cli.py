@@ -22,6 +22,7 @@ BLOCK_KEYS = {
     "frames_delivered",
     "alliances",
     "give_ups",
+    "false_locks",
     "capture_efficiency",
     "runs_detail",
 }
