@@ -195,11 +195,12 @@ class SearchParams(_Table):
     pso_acceleration: float = 1.4962  # chi * 2.05, for both the personal and the swarm term
     share_max_age_s: float = 90.0
     max_iterations: int = 80  # give the target up (and cruise again) after this many cycles
-    # A lock needs this many recent readings taken within 2 * arrive_m of the robot whose
-    # geometric mean, less 1.645 times its spread (fading_db / sqrt(n)), reaches the lock
-    # level: one faded reading must not lock a target metres away. Unset: ceil(fading_db^2),
-    # at least 1. Without fading a reading reaching the level locks, as the paper has it;
-    # with any fading even a single reading is judged on its bound.
+    # A lock's first look needs this many recent readings taken within 2 * arrive_m of the
+    # robot whose geometric mean, less z times its spread (fading_db / sqrt(n)), reaches the
+    # lock level: one faded reading must not lock a target metres away. z is spent over the
+    # looks (firmware_py/search/lock_test.py). Unset: ceil(fading_db^2), at least 1. Without
+    # fading a reading reaching the level locks, as the paper has it; with any fading even a
+    # single reading is judged on its bound.
     lock_confirm: int | None = None
     # motion
     arrive_m: float = 0.5
