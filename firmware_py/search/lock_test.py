@@ -12,9 +12,9 @@ spent over the looks: the k-th look of an episode tests at α / (k (k + 1)), whi
 α over every look there can be, and it takes the readings since the first look, so the
 bound narrows as the sample grows. An episode is one alliance, or the cruise between two.
 
-Measured at the radius itself, 1 500 hovers of 400 readings each: a false
-lock in 7% of episodes at 1 dB and 3% at 2 and 3 dB, against all of them with a fixed 95%.
-It is a little over α at 1 dB because a look is called by a reading over the level, and
+Measured at the radius itself, 1 500 hovers of 400 readings each: a false lock in 7% of
+hovers at 1 dB and 3% at 2 and 3 dB, against all of them with a fixed 95%. It is a
+little over α at 1 dB because a look is called by a reading over the level, and
 there the first looks' samples are little more than that reading. Counting every reading
 as a look would bound it strictly, but an alliance's looks would then start at the count
 of all its readings so far, and a robot arriving at the target would need to come much
@@ -30,7 +30,7 @@ from statistics import NormalDist
 
 from firmware_py.search.types import Vec
 
-LOCK_ALPHA = 0.05  # the chance of a false lock in one episode, however many looks it takes
+LOCK_ALPHA = 0.05  # spent over an episode's looks: near its chance of a false lock
 WINDOW = 4  # readings kept, in units of the first look's sample
 
 
