@@ -1,6 +1,6 @@
-"""The lock's sequential test: a robot hovering just outside the lock radius, looking again
-at every reading, must not lock by chance more often than LOCK_ALPHA per episode; one well
-inside must still lock soon."""
+"""The lock's sequential test: a robot hovering at the lock radius, looking again at every
+reading, must lock by chance in about LOCK_ALPHA of its episodes, not in all of them as a
+fixed bound does; one well inside must still lock soon."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def test_z_is_spent_over_the_looks():
     assert sum(LOCK_ALPHA / (k * (k + 1)) for k in range(1, 10_000)) < LOCK_ALPHA
 
 
-def test_hovering_at_the_radius_locks_falsely_at_most_alpha_per_episode():
+def test_hovering_at_the_radius_locks_falsely_in_about_alpha_of_episodes():
     """At the radius itself (the hardest case outside: the true level is the lock level), 300
     readings a hover, each a look when over the level. A fixed 95% bound locks in every one
     of these episodes. The spent one: about LOCK_ALPHA, a little more at 1 dB, where a look's
