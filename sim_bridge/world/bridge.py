@@ -3,9 +3,14 @@
 Each clock tick (50 Hz by default) it takes the CAN frames the agents sent, runs every
 robot's ESC emulator, steps the physics at its own rate, publishes the sensor readings
 that are due and the truth, puts the ESCs' frames on the buses, and announces the tick.
-In lockstep it then waits, on the barrier of ``clock.py``, for every agent to finish the
-tick before stepping on. The pure parts (physics, sensors, ESC, clock) live in their own
-modules; this is the shell that wires them to Zenoh and CAN.
+In lockstep it waits, on the barrier of ``clock.py``, for every agent to finish the tick
+it announced, and steps the world to the next one meanwhile: the agents' set-points of
+tick k drive the ESCs from tick k+1, one tick late, as in real time (where frames sent
+after a tick are taken at the next one), and the sim's step no longer leaves a core idle
+while the agents wait for it. What the step made (readings, truth, ESC frames) goes out
+only once the barrier is passed, so no agent sees tick k+1 while it works on tick k. The
+pure parts (physics, sensors, ESC, clock) live in their own modules; this is the shell
+that wires them to Zenoh and CAN.
 """
 
 from __future__ import annotations
@@ -69,6 +74,10 @@ class SimBridge:
         self.dt = 1.0 / opts.tick_hz
         self.tick = 0
         self.t = 0.0
+        self.announced = 0  # the last tick announced: in lockstep, the one the agents are on
+        self._announcement = b""
+        self._readings: list[tuple[int, Any]] = []  # the last step's, until it is published
+        self._esc_out: list[tuple[int, list[can.Message]]] = []
         # this mission's, on every tick: the agents bind their acoustic frames to it, so a
         # frame from another run (with the same key) is refused (protocol/acoustic/keys.py)
         self.epoch = secrets.randbits(63)
@@ -113,7 +122,9 @@ class SimBridge:
     def _drain_acks(self) -> None:
         while self._acks:
             a = self._acks.popleft()
-            if a.id not in self.escs or not self.barrier.ack(a.id, a.tick, a.can_frames, self.tick):
+            if a.id not in self.escs or not self.barrier.ack(
+                a.id, a.tick, a.can_frames, self.announced
+            ):
                 self.rejected[T.CLOCK_ACK.name] += 1
 
     # ----------------------------------------------------------------- faults
@@ -146,10 +157,19 @@ class SimBridge:
             esc.receive(self.t, msg)
 
     def step(self) -> None:
-        """Advance the world by one tick and publish what is due at its end."""
+        """Take the CAN frames sent so far, advance the world by one tick and publish what
+        is due at its end."""
+        for rid, bus in self.buses.items():
+            self._can_in(rid, bus)
+        self._advance()
+        self._publish()
+
+    def _advance(self) -> None:
+        """Advance the world by one tick on the frames the ESCs have taken; what is due at
+        its end waits for ``_publish``. In lockstep only the barrier takes frames: by the
+        time it is passed every frame of the tick announced is in, and none of the next."""
         self._faults_due()
         for i, rid in enumerate(self.ids):
-            self._can_in(rid, self.buses[rid])
             esc = self.escs[rid]
             esc.step(self.t, self.dt)
             self.physics.command(i, esc.thrust_n, esc.yaw_rad, esc.pitch_rad)
@@ -157,17 +177,21 @@ class SimBridge:
         self.tick += 1
         self.t = self.tick * self.dt
         ph = self.physics
-        for i, msg in self.sensors.due(
+        self._readings = self.sensors.due(
             self.t, ph.position, ph.velocity, ph.attitude, ph.rates, ph.accel
-        ):
+        )
+        self._esc_out = [(rid, f) for rid in self.ids if (f := self.escs[rid].due(self.t))]
+
+    def _publish(self) -> None:
+        """The readings, truth and ESC frames of the last step, then its tick."""
+        for i, msg in self._readings:
             topic = _TOPIC_OF[type(msg)]
             self._pubs[topic.name, self.ids[i]].put(topic.encode(msg))
         if self.t + 1e-9 >= self._next_truth:
             self._next_truth += 1.0 / self.opts.truth_hz
             self.publish_truth()
-        for rid in self.ids:
-            if frames := self.escs[rid].due(self.t):
-                send_frames(self.buses[rid], frames)
+        for rid, frames in self._esc_out:
+            send_frames(self.buses[rid], frames)
         self.announce()
 
     def publish_truth(self) -> None:
@@ -193,7 +217,9 @@ class SimBridge:
         )
         clock = m.Clock(self.tick, self.t, self.dt, mode, self.opts.speedup, self.epoch,
                         self.start_unix)  # fmt: skip
-        self._clock_pub.put(T.CLOCK.encode(clock))
+        self.announced = self.tick
+        self._announcement = T.CLOCK.encode(clock)
+        self._clock_pub.put(self._announcement)
 
     # ----------------------------------------------------------------- the loop
     def run(self, duration_s: float, stop: threading.Event) -> None:
@@ -205,15 +231,19 @@ class SimBridge:
         self.pacer.start(time.monotonic(), self.t)
         next_status = 1.0
         while self.t < duration_s - 1e-9 and not stop.is_set():
-            self.step()
+            if self.opts.lockstep:
+                self._advance()  # while the agents work on the tick announced
+                if not self._wait_barrier(stop):
+                    break
+                self._publish()
+            else:
+                self.step()
             if self.t + 1e-9 >= next_status:
                 next_status += 1.0
                 self._status()
             delay = self.pacer.wall_deadline(self.t) - time.monotonic()
             if delay > 0:
                 stop.wait(delay)
-            if self.opts.lockstep and not self._wait_barrier(stop):
-                break
         for rid, bus in self.buses.items():  # the frames sent as the agents stopped
             self._can_in(rid, bus)
         self._publish_stats()  # the final counters, for the report (the log has its line)
@@ -225,13 +255,13 @@ class SimBridge:
             self._acked.clear()  # before draining: an ack after this wakes the wait below
             self._drain_acks()
             now = time.monotonic()
-            if self.barrier.ready(self.tick, now, self.can_received):
+            if self.barrier.ready(self.announced, now, self.can_received):
                 for rid, tick in self.barrier.dropped[n_dropped:]:
                     log.warning("agent %d silent at tick %d: dropped from the lockstep", rid, tick)
                 return True
             if now >= repeat_at:  # an agent that joined late missed the announcement
                 repeat_at = now + REANNOUNCE_S
-                self.announce()
+                self._clock_pub.put(self._announcement)
             self._acked.wait(BARRIER_LOOK_S)  # not a busy poll: the agents need the cores
             for rid, bus in self.buses.items():  # frames may be what we wait for
                 self._can_in(rid, bus)

@@ -58,7 +58,7 @@ class Barrier:
     _waiting_since: float | None = None
 
     def ack(self, robot_id: int, tick: int, can_frames: int, now_tick: int) -> bool:
-        """Take an agent's ack of ``tick`` (``now_tick`` is the tick being stepped);
+        """Take an agent's ack of ``tick`` (``now_tick`` is the tick announced);
         False for one that cannot be an agent's (``AckCheck``), which changes nothing."""
         if not self.acks.take(robot_id, tick, can_frames, now_tick):
             return False
@@ -79,7 +79,8 @@ class Barrier:
         return late | self.expected
 
     def ready(self, tick: int, wall: float, can_received: Mapping[int, int]) -> bool:
-        """May tick+1 be stepped? Drops whoever has kept it waiting past the timeout."""
+        """May the tick after ``tick`` be announced? Drops whoever has kept it waiting past
+        the timeout."""
         missing = self.missing(tick, can_received)
         if not missing:
             self._waiting_since = None
