@@ -71,6 +71,7 @@ from __future__ import annotations
 
 import functools
 import math
+import operator
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,7 +121,9 @@ def _wrench_matrix() -> Arr:
 
 
 _B = _wrench_matrix()
-_B_LEVELS = tuple(_B[rows] for rows in _LEVELS)
+_LEVEL_ROWS = tuple((int(a), int(b)) for a, b in _LEVELS)
+Rows = tuple[tuple[float, ...], ...]
+_B_LEVELS = tuple(tuple(tuple(r) for r in _B[rows].tolist()) for rows in _LEVELS)
 # Torque counted as the force at the jets' radius that makes it.
 _RESIDUAL_WEIGHT = np.array([1.0, 1.0, 1.0, *[1.0 / JET_RADIUS_M] * 3])
 # The bias pattern: the two jets on the right pushing right, the two on the left pushing
@@ -149,13 +152,16 @@ def _pinv(a: Arr) -> Arr:
 
 
 @functools.lru_cache(maxsize=512)
-def _solver(modes: tuple[Mode, ...]) -> tuple[tuple[Arr, ...], Arr, Arr]:
-    """Linear maps for jets in these modes.
+def _solver(modes: tuple[Mode, ...]) -> tuple[tuple[Rows, ...], Rows, tuple[float, ...]]:
+    """Linear maps for jets in these modes, as plain floats: the solve runs on four jets'
+    twelve numbers, where numpy's per-call overhead is most of the cost.
 
-    Per level, (12, 2) from that level's residual to the jets' force vectors, minimum-norm
-    within the null space of the levels above (so it leaves them alone); (12, 6) the
-    minimum-norm map of the whole wrench; (4, 3) the bias: its pattern projected on the
-    null space of all six rows, a set of forces that makes no wrench at all.
+    Per level, the 12 rows of the (12, 2) map from that level's residual to the jets'
+    stacked force vectors, minimum-norm within the null space of the levels above (so it
+    leaves them alone); the 6 rows of (B W - I) weighted by ``_RESIDUAL_WEIGHT``, with W
+    the minimum-norm map of the whole wrench (what of a wrench these modes cannot make);
+    the bias (12,): its pattern projected on the null space of all six rows, a set of
+    forces that makes no wrench at all.
     """
     cols = []
     for i, (kind, yaw) in enumerate(modes):
@@ -175,20 +181,24 @@ def _solver(modes: tuple[Mode, ...]) -> tuple[tuple[Arr, ...], Arr, Arr]:
     for rows in _LEVELS:
         a = bn[rows] @ null
         inv = _pinv(a)
-        levels.append(n @ inv)
+        levels.append(_rows(n @ inv))
         null = null - inv @ a  # what is left free by this level and those above
-    whole = n @ _pinv(bn)
-    bias = (n @ null @ n.T @ _BIAS.ravel()).reshape(N_JETS, 3)
-    for m in (*levels, whole, bias):
-        m.flags.writeable = False
-    return tuple(levels), whole, bias
+    miss = (_B @ (n @ _pinv(bn)) - np.eye(6)) * _RESIDUAL_WEIGHT[:, None]
+    bias = n @ null @ n.T @ _BIAS.ravel()
+    return tuple(levels), _rows(miss), tuple(bias.tolist())
 
 
-def _room(base: Arr, step: Arr, thrust_max: float) -> float:
-    """Largest t in [0, 1] with every jet |base_i + t step_i| <= thrust_max ((4, 3) each)."""
-    # Four jets: plain floats cost a tenth of numpy's per-call overhead here.
+def _rows(a: Arr) -> Rows:
+    return tuple(tuple(row) for row in a.tolist())
+
+
+def _room(base: list[float], step: list[float], thrust_max: float) -> float:
+    """Largest t in [0, 1] with every jet |base_i + t step_i| <= thrust_max (12 stacked
+    components each)."""
     t, cap2 = 1.0, thrust_max * thrust_max
-    for (ax, ay, az), (bx, by, bz) in zip(base.tolist(), step.tolist(), strict=True):
+    for i in range(0, 3 * N_JETS, 3):
+        ax, ay, az = base[i : i + 3]
+        bx, by, bz = step[i : i + 3]
         bb = bx * bx + by * by + bz * bz
         if bb > 1e-18:
             ab = ax * bx + ay * by + az * bz
@@ -230,36 +240,47 @@ def _seam(yaw: float, jet: int, previous: float | None, limit: float) -> tuple[i
 
 
 def _solve(
-    w: Arr, thrust_max: float, limit: float, prev_yaw: Arr, soft: list[bool], idle: bool
-) -> tuple[Arr, list[Mode], float, dict[int, float]]:
-    """Active-set priority solve. Returns the jets' force vectors (4, 3), their modes, the
-    least level scale, and {jet: angle from its wanted yaw} for the jets held by a
-    preference alone (seam hysteresis or plumb); ``soft[i]`` allows those for jet i,
+    w: list[float],
+    thrust_max: float,
+    limit: float,
+    prev_yaw: list[float],
+    soft: list[bool],
+    idle: bool,
+) -> tuple[list[float], list[Mode], float, dict[int, float]]:
+    """Active-set priority solve. Returns the jets' stacked force vectors (12,), their
+    modes, the least level scale, and {jet: angle from its wanted yaw} for the jets held by
+    a preference alone (seam hysteresis or plumb); ``soft[i]`` allows those for jet i,
     ``idle`` allows idling."""
     idle2 = THRUST_EPS_N**2 if idle else -1.0
     modes = [_FREE_MODE] * N_JETS
     held: dict[int, float] = {}
+    jets = range(0, 3 * N_JETS, 3)
     for _ in range(3 * N_JETS + 1):
         levels, _, bias = _solver(tuple(modes))
-        u = np.zeros((N_JETS, 3))
+        u = [0.0] * (3 * N_JETS)
         scale = 1.0
-        for g, rows, b_rows in zip(levels, _LEVELS, _B_LEVELS, strict=True):
-            step = (g @ (w[rows] - b_rows @ u.ravel())).reshape(N_JETS, 3)
+        for g, (r0, r1), (b0, b1) in zip(levels, _LEVEL_ROWS, _B_LEVELS, strict=True):
+            e0 = w[r0] - sum(map(operator.mul, b0, u))
+            e1 = w[r1] - sum(map(operator.mul, b1, u))
+            step = [g0 * e0 + g1 * e1 for g0, g1 in g]
             a = _room(u, step, thrust_max)
             scale = min(scale, a)
-            u += a * step
-        squares = u * u
-        demand = math.sqrt(float(squares.sum(axis=1).max())) / thrust_max
-        sideways = math.sqrt(float((squares[:, 0] + squares[:, 1]).max())) / thrust_max
+            u = [x + a * dx for x, dx in zip(u, step, strict=True)]
+        sq = [x * x for x in u]
+        demand = math.sqrt(max(sq[i] + sq[i + 1] + sq[i + 2] for i in jets)) / thrust_max
+        sideways = math.sqrt(max(sq[i] + sq[i + 1] for i in jets)) / thrust_max
         lo, hi = BIAS_FADE_FRACTION
         fade = BIAS_MAX_FRACTION * max(0.0, (hi - sideways) / (hi - lo))
         beta = thrust_max * min(BIAS_GAIN * demand, BIAS_MAX_FRACTION, fade)
         if beta > 0.0:
-            u += _room(u, beta * bias, thrust_max) * beta * bias
+            push = [beta * b for b in bias]
+            a = _room(u, push, thrust_max)
+            u = [x + a * dx for x, dx in zip(u, push, strict=True)]
         new = list(modes)
-        for i, ((kind, plane_yaw), (ux, uy, uz)) in enumerate(zip(modes, u.tolist(), strict=True)):
+        for i, (kind, plane_yaw) in enumerate(modes):
             if kind == _IDLE:
                 continue
+            ux, uy, uz = u[3 * i : 3 * i + 3]
             total2 = ux * ux + uy * uy + uz * uz
             if total2 < idle2:
                 new[i] = (_IDLE, 0.0)
@@ -269,10 +290,10 @@ def _solve(
             elif kind == _FREE:
                 horizontal = math.hypot(ux, uy)
                 if horizontal < THRUST_EPS_N and soft[i]:
-                    new[i], held[i] = (_PLANE, float(prev_yaw[i])), 0.0  # let go last
+                    new[i], held[i] = (_PLANE, prev_yaw[i]), 0.0  # let go last
                     continue
                 yaw = math.atan2(uy, ux)
-                prev = float(prev_yaw[i]) if soft[i] else None
+                prev = prev_yaw[i] if soft[i] else None
                 side, past = _seam(yaw, i, prev, limit)
                 if side:
                     new[i] = (_PLANE, side * limit)
@@ -284,13 +305,12 @@ def _solve(
     return u, modes, scale, held
 
 
-def _reachable(w: Arr, modes: list[Mode]) -> bool:
+def _reachable(w: list[float], modes: list[Mode]) -> bool:
     """Whether jets in these modes can make the wrench (thrust aside), but for less than
     the CAN thrust resolution: a sub-mN horizontal part held to a nozzle's plane leaves
     dust like that, not worth a nozzle swinging round."""
-    whole = _solver(tuple(modes))[1]
-    miss = (_B @ (whole @ w) - w) * _RESIDUAL_WEIGHT
-    return float(miss @ miss) <= THRUST_EPS_N**2
+    miss = _solver(tuple(modes))[1]
+    return sum(sum(map(operator.mul, row, w)) ** 2 for row in miss) <= THRUST_EPS_N**2
 
 
 def allocate(
@@ -315,15 +335,16 @@ def allocate(
     limit = min(abs(float(yaw_limit_rad)), math.pi)
     half_pi = math.pi / 2
     # No previous command: the nozzles at rest, where the ESC holds them when disabled.
-    prev_yaw, prev_pitch = np.zeros(N_JETS), np.zeros(N_JETS)
+    prev_yaw, prev_pitch = [0.0] * N_JETS, [0.0] * N_JETS
     if previous is not None:
-        prev_yaw = np.clip(previous.yaw_rad, -limit, limit)
-        prev_pitch = np.clip(previous.pitch_rad, -half_pi, half_pi)
+        prev_yaw = [min(max(y, -limit), limit) for y in previous.yaw_rad.tolist()]
+        prev_pitch = [min(max(p, -half_pi), half_pi) for p in previous.pitch_rad.tolist()]
 
+    wl = w.tolist()
     soft, idle = [True] * N_JETS, True
     while True:
-        u, modes, scale, held = _solve(w, thrust_max, limit, prev_yaw, soft, idle)
-        reachable = _reachable(w, modes)
+        u, modes, scale, held = _solve(wl, thrust_max, limit, prev_yaw, soft, idle)
+        reachable = _reachable(wl, modes)
         if scale == 1.0 and reachable:
             break
         if idle and any(kind == _IDLE for kind, _ in modes):
@@ -333,22 +354,27 @@ def allocate(
         else:
             break
 
-    thrust = np.minimum(np.linalg.norm(u, axis=1), thrust_max)
-    yaw = np.arctan2(u[:, 1], u[:, 0])
-    pitch = np.arctan2(u[:, 2], np.hypot(u[:, 0], u[:, 1]))
+    thrust, yaw, pitch = [], [], []
     for i, (kind, mode_yaw) in enumerate(modes):
+        ux, uy, uz = u[3 * i : 3 * i + 3]
+        t, y, p = min(math.sqrt(ux * ux + uy * uy + uz * uz), thrust_max), 0.0, 0.0
         if kind == _IDLE:
-            thrust[i], yaw[i], pitch[i] = 0.0, prev_yaw[i], prev_pitch[i]
-        elif kind != _FREE:
-            yaw[i] = mode_yaw
-        elif abs(yaw[i]) >= math.pi:
-            yaw[i] = _side(i, float(prev_yaw[i])) * math.pi  # +-180 are one: stay this side
+            t, y, p = 0.0, prev_yaw[i], prev_pitch[i]
+        else:
+            y, p = math.atan2(uy, ux), math.atan2(uz, math.hypot(ux, uy))
+            if kind != _FREE:
+                y = mode_yaw
+            elif abs(y) >= math.pi:
+                y = _side(i, prev_yaw[i]) * math.pi  # +-180 are one: stay this side
+        thrust.append(t)
+        yaw.append(y)
+        pitch.append(p)
 
     force, torque = wrench(thrust, yaw, pitch)
     return JetCommand(
-        thrust_n=thrust,
-        yaw_rad=yaw,
-        pitch_rad=pitch,
+        thrust_n=np.array(thrust),
+        yaw_rad=np.array(yaw),
+        pitch_rad=np.array(pitch),
         saturated=scale < 1.0 or not reachable,
         achieved_force=force,
         achieved_torque=torque,
