@@ -47,7 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from protocol.scenario import ControlGains, RobotModel
-from protocol.vehicle import JET_RADIUS_M, N_JETS, rotation, wrap_angle
+from protocol.vehicle import JET_RADIUS_M, N_JETS, wrap_angle
 
 Arr = NDArray[np.float64]
 Mode = Literal["track", "stop", "surface"]
@@ -103,7 +103,7 @@ class Controller:
     @property
     def velocity_setpoint(self) -> Arr:
         """The last world velocity set-point, m/s (a copy)."""
-        return self._v_sp.copy()
+        return np.array(self._v_sp)
 
     @property
     def heading_setpoint(self) -> float | None:
@@ -113,18 +113,18 @@ class Controller:
     def reset(self) -> None:
         """Back to tracking, integral and held heading cleared."""
         self._mode: Mode = "track"
-        self._integral = np.zeros(3)
+        self._integral = [0.0, 0.0, 0.0]
         self._heading: float | None = None
         self._yaw_error = 0.0
-        self._v_sp = np.zeros(3)
-        self._force: Arr | None = None  # filtered world force
-        self._surface_xy: Arr | None = None
+        self._v_sp = [0.0, 0.0, 0.0]
+        self._force: list[float] | None = None  # filtered world force
+        self._surface_xy: tuple[float, float] | None = None
 
     def stop(self) -> None:
         """Command zero force and torque from now on (until ``reset()``)."""
         self._mode = "stop"
-        self._integral[:] = 0.0
-        self._v_sp[:] = 0.0
+        self._integral = [0.0, 0.0, 0.0]
+        self._v_sp = [0.0, 0.0, 0.0]
         self._force = None
 
     def return_to_surface(self) -> None:
@@ -151,15 +151,15 @@ class Controller:
         ``speed_limit`` are ignored outside tracking. A non-finite input raises ValueError
         and leaves the state as it was.
         """
-        goal, x, v = (np.asarray(a, dtype=np.float64) for a in (goal, position, velocity))
-        att, rates = np.asarray(attitude, dtype=np.float64), np.asarray(gyro, dtype=np.float64)
+        # Plain floats: on 3-vectors numpy's per-call overhead is most of the cost.
+        vectors = [_vec3(a) for a in (goal, position, velocity, attitude, gyro)]
         if not (dt > 0.0 and math.isfinite(dt + speed_limit)):
             raise ValueError(
                 f"dt must be positive and finite, speed_limit finite: {dt}, {speed_limit}"
             )
-        if not all(np.isfinite(a).all() and a.shape == (3,) for a in (goal, x, v, att, rates)):
+        if any(a is None for a in vectors):
             raise ValueError("goal, position, velocity, attitude and gyro must be finite 3-vectors")
-        roll, pitch, yaw = (float(a) for a in att)
+        goal_w, x, v, (roll, pitch, yaw), rates = vectors  # type: ignore[misc]
         if self._heading is None:
             self._heading = yaw
         if self._mode == "stop":
@@ -169,45 +169,48 @@ class Controller:
         max_speed = self.model.max_speed_m_s
         if self._mode == "surface":
             if self._surface_xy is None:
-                self._surface_xy = x[:2].copy()
+                self._surface_xy = (x[0], x[1])
             # Up to the centre one radius deep: touching the surface, nothing left to push.
-            depth = max(float(x[2]) - self.model.radius_m, 0.0)
+            depth = max(x[2] - self.model.radius_m, 0.0)
             rise = min(
                 _sqrt_controller(depth, g.position_bandwidth_rad_s, g.braking_accel_m_s2),
                 g.rise_speed_m_s,
                 max_speed,
             )
-            drift = np.array([*(self._surface_xy - x[:2]), 0.0])
+            drift = [self._surface_xy[0] - x[0], self._surface_xy[1] - x[1], 0.0]
             v_sp = self._towards(drift, math.sqrt(max_speed**2 - rise**2))
             v_sp[2] = -rise
         else:
-            error = goal - x
+            error = [a - b for a, b in zip(goal_w, x, strict=True)]
             v_sp = self._towards(error, min(max(speed_limit, 0.0), max_speed))
             if math.hypot(error[0], error[1]) > g.heading_hold_radius_m:
                 self._heading = math.atan2(error[1], error[0])
         self._v_sp = v_sp
 
         # Velocity PI with drag and buoyancy feed-forward, world frame.
-        e_v = v_sp - v
-        feed = self.drag_k * float(np.linalg.norm(v_sp)) * v_sp
+        e_v = [a - b for a, b in zip(v_sp, v, strict=True)]
+        drag = self.drag_k * math.hypot(*v_sp)
+        feed = [drag * c for c in v_sp]
         feed[2] += self.model.net_buoyancy_n  # positive floats up: push down
-        force = self._kv * e_v + self._integral + feed
-        norm = float(np.linalg.norm(force))
+        force = [self._kv * e + i + f for e, i, f in zip(e_v, self._integral, feed, strict=True)]
+        norm = math.hypot(*force)
         if norm > self._force_max:
-            force *= self._force_max / norm
-        elif float(np.linalg.norm(e_v)) < g.integral_band_m_s:
-            self._integral += self._ki * dt * e_v
-            i_norm = float(np.linalg.norm(self._integral))
+            force = [c * (self._force_max / norm) for c in force]
+        elif math.hypot(*e_v) < g.integral_band_m_s:
+            k = self._ki * dt
+            self._integral = [i + k * e for i, e in zip(self._integral, e_v, strict=True)]
+            i_norm = math.hypot(*self._integral)
             if i_norm > g.integral_limit_n:
-                self._integral *= g.integral_limit_n / i_norm
+                self._integral = [i * (g.integral_limit_n / i_norm) for i in self._integral]
         if self._force is None:
             self._force = force
         else:
-            self._force += (force - self._force) * (dt / (g.force_filter_s + dt))
-        force_body = rotation(roll, pitch, yaw).T @ self._force
+            a = dt / (g.force_filter_s + dt)
+            self._force = [f0 + (f1 - f0) * a for f0, f1 in zip(self._force, force, strict=True)]
+        force_body = _to_body(roll, pitch, yaw, self._force)
 
         # Heading PD; the Euler yaw rate from the body rates.
-        q, r = float(rates[1]), float(rates[2])
+        q, r = rates[1], rates[2]
         yaw_rate = (q * math.sin(roll) + r * math.cos(roll)) / max(math.cos(pitch), 1e-3)
         # Near 180 degrees off, keep turning the way it already was: either way is as short,
         # and letting noise pick flips the torque, and every nozzle, tick by tick.
@@ -217,13 +220,36 @@ class Controller:
         self._yaw_error = err
         tau = self._kp_yaw * err - self._kd_yaw * yaw_rate
         tau = min(max(tau, -self._torque_max), self._torque_max)
-        return force_body, np.array([0.0, 0.0, tau])
+        return np.array(force_body), np.array([0.0, 0.0, tau])
 
-    def _towards(self, error: Arr, speed_limit: float) -> Arr:
+    def _towards(self, error: list[float], speed_limit: float) -> list[float]:
         """Velocity set-point along ``error`` from the square-root controller, capped."""
-        dist = float(np.linalg.norm(error))
+        dist = math.hypot(*error)
         if dist == 0.0:
-            return np.zeros(3)
+            return [0.0, 0.0, 0.0]
         g = self.gains
         speed = _sqrt_controller(dist, g.position_bandwidth_rad_s, g.braking_accel_m_s2)
-        return error * (min(speed, speed_limit) / dist)
+        k = min(speed, speed_limit) / dist
+        return [c * k for c in error]
+
+
+def _vec3(a: ArrayLike) -> list[float] | None:
+    """Three finite floats, or None for anything else."""
+    try:
+        vals = [float(c) for c in (a.tolist() if isinstance(a, np.ndarray) else a)]  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        return None
+    return vals if len(vals) == 3 and all(map(math.isfinite, vals)) else None
+
+
+def _to_body(roll: float, pitch: float, yaw: float, w: list[float]) -> list[float]:
+    """A world vector in the body frame: protocol.vehicle.rotation(roll, pitch, yaw).T @ w,
+    written out (a tenth of the numpy cost on one vector)."""
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    x, y, z = w
+    return [
+        cy * cp * x + sy * cp * y - sp * z,
+        (cy * sp * sr - sy * cr) * x + (sy * sp * sr + cy * cr) * y + cp * sr * z,
+        (cy * sp * cr + sy * sr) * x + (sy * sp * cr - cy * sr) * y + cp * cr * z,
+    ]

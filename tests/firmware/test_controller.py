@@ -180,3 +180,16 @@ def test_gains_follow_the_model():
     f_light = light.update(DT, *state)[0][0]
     f_heavy = heavy.update(DT, *state)[0][0]
     assert f_heavy / f_light == pytest.approx(heavy.mass_kg / light.mass_kg, rel=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_written_out_body_rotation_is_the_vehicles(seed):
+    """The controller turns its world force to the body frame by hand (floats, for speed):
+    it must be protocol.vehicle.rotation's transpose, roll and pitch included."""
+    from firmware_py.control.controller import _to_body
+
+    rng = np.random.default_rng(seed)
+    roll, pitch, yaw = rng.uniform(-math.pi, math.pi, 3) * (0.4, 0.4, 1.0)
+    w = rng.normal(size=3)
+    want = rotation(roll, pitch, yaw).T @ w
+    assert np.allclose(_to_body(roll, pitch, yaw, list(w)), want, rtol=0, atol=1e-12)
