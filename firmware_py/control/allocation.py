@@ -6,7 +6,7 @@ a pump pushing one way makes the direction unique (T_i = |u_i|, yaw = atan2(u_y,
 pitch = atan2(u_z, |u_xy|)). The wrench is linear in the twelve components,
 [F; tau] = B u, with B from ``protocol.vehicle.jet_positions``; the allocation is the
 minimum-norm u (least sum of squared thrusts, every jet weighted alike), and the wrench
-actually made is computed back with ``protocol.vehicle.wrench``.
+actually made is computed back from the angles, as ``protocol.vehicle.wrench`` does.
 
 All six axes are allocated: force x, y, z and torque roll, pitch, yaw. Roll and pitch
 torque are usually asked as zero, which is not "don't care": the jets sit below the
@@ -78,7 +78,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from protocol.thrusters import ThrusterSetpoint
-from protocol.vehicle import JET_AZIMUTH_RAD, JET_RADIUS_M, N_JETS, jet_positions, wrench
+from protocol.vehicle import JET_AZIMUTH_RAD, JET_RADIUS_M, N_JETS, jet_positions
 
 Arr = NDArray[np.float64]
 
@@ -121,6 +121,7 @@ def _wrench_matrix() -> Arr:
 
 
 _B = _wrench_matrix()
+_JET_XYZ = [tuple(p) for p in jet_positions().tolist()]
 _LEVEL_ROWS = tuple((int(a), int(b)) for a, b in _LEVELS)
 Rows = tuple[tuple[float, ...], ...]
 _B_LEVELS = tuple(tuple(tuple(r) for r in _B[rows].tolist()) for rows in _LEVELS)
@@ -370,15 +371,33 @@ def allocate(
         yaw.append(y)
         pitch.append(p)
 
-    force, torque = wrench(thrust, yaw, pitch)
+    force, torque = _wrench(thrust, yaw, pitch)
     return JetCommand(
         thrust_n=np.array(thrust),
         yaw_rad=np.array(yaw),
         pitch_rad=np.array(pitch),
         saturated=scale < 1.0 or not reachable,
-        achieved_force=force,
-        achieved_torque=torque,
+        achieved_force=np.array(force),
+        achieved_torque=np.array(torque),
     )
+
+
+def _wrench(
+    thrust: list[float], yaw: list[float], pitch: list[float]
+) -> tuple[list[float], list[float]]:
+    """protocol.vehicle.wrench for one command, written out on floats (a fifth of its cost
+    on four jets; a test holds the two equal)."""
+    force, torque = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+    for t, psi, theta, (rx, ry, rz) in zip(thrust, yaw, pitch, _JET_XYZ, strict=True):
+        c = t * math.cos(theta)
+        fx, fy, fz = c * math.cos(psi), c * math.sin(psi), t * math.sin(theta)
+        force[0] += fx
+        force[1] += fy
+        force[2] += fz
+        torque[0] += ry * fz - rz * fy
+        torque[1] += rz * fx - rx * fz
+        torque[2] += rx * fy - ry * fx
+    return force, torque
 
 
 def setpoints(cmd: JetCommand, counter: int, enable: bool) -> list[ThrusterSetpoint]:

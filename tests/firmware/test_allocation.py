@@ -229,3 +229,18 @@ def test_setpoints_clip_into_the_dbc_ranges():
     assert all(r.counter == 19 % 16 and r.enable for r in records)
     for rec in records[:3]:  # the ends of the DBC's ranges: encoded, and exact there
         assert decode(encode(rec)) == rec
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_written_out_wrench_is_the_vehicles(seed):
+    """allocate() computes the wrench it made on floats, by hand: it must be
+    protocol.vehicle.wrench's, for any thrusts and angles."""
+    from firmware_py.control.allocation import _wrench
+
+    rng = np.random.default_rng(seed)
+    thrust = rng.uniform(0.0, 2.0, 4)
+    yaw, pitch = rng.uniform(-math.pi, math.pi, 4), rng.uniform(-math.pi / 2, math.pi / 2, 4)
+    force, torque = _wrench(thrust.tolist(), yaw.tolist(), pitch.tolist())
+    want_force, want_torque = wrench(thrust, yaw, pitch)
+    assert np.allclose(force, want_force, rtol=0, atol=1e-12)
+    assert np.allclose(torque, want_torque, rtol=0, atol=1e-12)
