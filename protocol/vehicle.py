@@ -53,13 +53,24 @@ def thrust_directions(yaw_rad: ArrayLike, pitch_rad: ArrayLike) -> Arr:
     return np.stack([c * np.cos(psi), c * np.sin(psi), np.sin(theta)], axis=-1)
 
 
+def jet_wrench_matrix() -> Arr:
+    """(6, 12) B with [F; tau] = B u for the four jets' force vectors u stacked (body frame,
+    torque about the centre)."""
+    b = np.zeros((6, 3 * N_JETS))
+    for i, (x, y, z) in enumerate(_JETS.tolist()):
+        b[:3, 3 * i : 3 * i + 3] = np.eye(3)
+        b[3:, 3 * i : 3 * i + 3] = [[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]  # r x
+    return b
+
+
+_WRENCH_T = np.ascontiguousarray(jet_wrench_matrix().T)  # (12, 6): row vectors on the left
+
+
 def wrench(thrust_n: ArrayLike, yaw_rad: ArrayLike, pitch_rad: ArrayLike) -> tuple[Arr, Arr]:
     """Body-frame force (..., 3) and torque about the centre (..., 3) of the four jets."""
     f = np.asarray(thrust_n, dtype=np.float64)[..., None] * thrust_directions(yaw_rad, pitch_rad)
-    fx, fy, fz = f[..., 0], f[..., 1], f[..., 2]
-    rx, ry, rz = _JETS.T  # r x f written out: np.cross costs more than the rest here
-    torque = np.stack([ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx], -1)
-    return f.sum(axis=-2), torque.sum(axis=-2)
+    w = f.reshape(*f.shape[:-2], 3 * N_JETS) @ _WRENCH_T  # one matmul for both
+    return w[..., :3], w[..., 3:]
 
 
 def rotation(roll: ArrayLike, pitch: ArrayLike, yaw: ArrayLike) -> Arr:

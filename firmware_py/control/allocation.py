@@ -78,7 +78,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from protocol.thrusters import ThrusterSetpoint
-from protocol.vehicle import JET_AZIMUTH_RAD, JET_RADIUS_M, N_JETS, jet_positions
+from protocol.vehicle import (
+    JET_AZIMUTH_RAD,
+    JET_RADIUS_M,
+    N_JETS,
+    jet_positions,
+    jet_wrench_matrix,
+)
 
 Arr = NDArray[np.float64]
 
@@ -111,16 +117,7 @@ _LEVELS = (np.array([2, 5]), np.array([0, 1]), np.array([3, 4]))
 _SINGULAR = 1e-9  # a singular value below this (absolute: B is O(0.1..1)) is a lost axis
 
 
-def _wrench_matrix() -> Arr:
-    """(6, 12) B with [F; tau] = B u for the stacked jet force vectors u."""
-    b = np.zeros((6, 3 * N_JETS))
-    for i, (x, y, z) in enumerate(jet_positions()):
-        b[:3, 3 * i : 3 * i + 3] = np.eye(3)
-        b[3:, 3 * i : 3 * i + 3] = [[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]  # r x
-    return b
-
-
-_B = _wrench_matrix()
+_B = jet_wrench_matrix()
 _JET_XYZ = [tuple(p) for p in jet_positions().tolist()]
 _LEVEL_ROWS = tuple((int(a), int(b)) for a, b in _LEVELS)
 Rows = tuple[tuple[float, ...], ...]
