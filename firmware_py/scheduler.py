@@ -8,11 +8,13 @@ late). Lateness is on the agent's clock (sim seconds, which in real time are wal
 seconds). Run time is the task's own CPU time (the thread's), because a budget is CPU
 the robot has: on a sim host shared with other processes, their load shows up as
 lateness, not as this task overrunning.
-A slipped task is not run twice to catch up: its next start is re-based on now.
+A late task is not run twice to catch up: the slots it missed are dropped, and it keeps
+its grid.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -79,9 +81,16 @@ class Scheduler:
         self.tasks = tasks
         self.timer = timer
 
-    def start(self, now: float) -> None:
+    def start(self, now: float, phase: float = 0.0, step_s: float = 0.0) -> None:
+        """Start every task at ``now``, or ``phase`` (0 to 1) of its own period later,
+        rounded down to a whole ``step_s`` (the clock's tick, where the loop wakes), so that
+        the tasks of robots that share a host spread over their periods instead of all
+        coming due on one tick."""
         for task in self.tasks:
-            task.next_due = now
+            shift = phase * task.period
+            if step_s > 0.0:
+                shift = math.floor(shift / step_s + 1e-9) * step_s
+            task.next_due = now + shift
 
     def run_due(self, now: float) -> int:
         """Run every task that is due at ``now``; returns how many ran."""
@@ -104,10 +113,12 @@ class Scheduler:
             task.runs += 1
             task.first = now if task.first is None else task.first
             task.last = now
-            # the next start keeps the grid unless the task slipped off it
+            # the next start stays on the task's grid: a slot missed is dropped, not made up
+            # and not moved (re-basing on now left a task at the loop's own rate a fraction
+            # of a period late for good: it runs once a tick, so it never caught up)
             task.next_due += task.period
             if task.next_due <= now:
-                task.next_due = now + task.period
+                task.next_due += (math.floor((now - task.next_due) / task.period) + 1) * task.period
             ran += 1
         return ran
 

@@ -77,6 +77,22 @@ def test_a_slipped_task_is_not_run_twice_to_catch_up():
     assert t.next_due == pytest.approx(1.1)
 
 
+def test_a_task_late_by_more_than_a_period_returns_to_its_grid():
+    """The agent runs its table once a tick, at the fast task's own rate: a fast run taken
+    1.5 periods late once must not leave every later run late (it cannot run twice in a
+    tick to catch up); the slot it missed is dropped."""
+    t = Task("fast", 50.0, 1.0, lambda now: None)
+    s = Scheduler([t])
+    s.start(0.0)
+    ticks = [0.0, 0.02, 0.07, 0.08, 0.10, 0.12]  # the third 1.5 periods late
+    for now in ticks:
+        s.run_due(now)
+    late = t.lateness[: t.runs]
+    assert late[2] == pytest.approx(0.03)
+    assert late[3:] == pytest.approx([0.0, 0.0, 0.0], abs=1e-9)
+    assert t.runs == 6 and t.slips == 0
+
+
 def test_lateness_figures_are_numpys_percentiles_of_the_last_window():
     """Median and p99 over the newest WINDOW runs only, once the ring has wrapped."""
     t = Task("t", 1.0, 1.0, lambda now: None)
