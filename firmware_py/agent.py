@@ -26,8 +26,9 @@ and ``[failsafe]`` settings (protocol/params.py), applied live and persisted to
 ``CHOOSABLE_STAGES`` names, as MISSION_START and RETURN_TO_LAUNCH do.
 
 The agent starts disarmed with its thrusters disabled. It runs on the sim's clock ticks
-(``protocol.clock``); in lockstep it acknowledges each tick once its tasks are done,
-with the counts of CAN and modem frames it has sent.
+(``protocol.clock``), paced ones at its own phase in the tick (``PHASE_SPREAD``); in
+lockstep it acknowledges each tick once its tasks are done, with the counts of CAN and
+modem frames it has sent.
 
 The ``stall`` failsafe is judged by a watchdog thread outside the loop it watches (as
 ArduPilot's scheduler watchdog): when the loop has taken no tick for
@@ -92,6 +93,13 @@ from protocol.transport.mavlink_link import check_sender
 log = logging.getLogger("asr.agent")
 
 MODEM_WAIT_S = 1.0  # lockstep: how long modem_rx waits for the acoustic emulator
+# Paced (real time or a finite speed-up) the robots' loops are spread by roster order over
+# this fraction of each tick, and each slower task over the same fraction of its period,
+# as separate computers' loops are out of phase: on one sim host every agent waking on each
+# tick at once made the last wait for all the others (a fast loop's p99 lateness of 20 ms
+# with 12 robots on two cores). A tick's readings are then taken up to this much later;
+# the set-points still reach the next tick.
+PHASE_SPREAD = 0.75
 MESSAGE_COMMANDS = frozenset({
     mp.mav.MAV_CMD_REQUEST_MESSAGE, mp.mav.MAV_CMD_SET_MESSAGE_INTERVAL,
     mp.mav.MAV_CMD_GET_MESSAGE_INTERVAL, mp.mav.MAV_CMD_GET_HOME_POSITION,
@@ -164,6 +172,10 @@ class Agent:
         )
         self.failsafes = Failsafes.standard(cfg.gcs_loss_action, cfg.failsafe, cfg.sim_loss_action)
         self.clock = TickClock()
+        # Paced, this robot's loops run this far into each tick (a fraction of it): see
+        # PHASE_SPREAD
+        slot = cfg.roster.index(self.id) if self.id in cfg.roster else 0
+        self.phase = PHASE_SPREAD * slot / max(len(cfg.roster), 1)
         self.fast_task = Task("fast", 50.0, 0.005, self._fast)
         self.scheduler = Scheduler(
             [
@@ -259,9 +271,13 @@ class Agent:
                         self.mesh.ack(self.clock.tick, self.can.sent)  # a repeat: re-ack
                         self._loop_wall = None
                     continue
+                offset = self._phase_offset()
+                if offset:
+                    stop.wait(max(arrived + offset / self.clock.speedup - time.monotonic(), 0.0))
                 now = self.clock.now(time.monotonic())
-                if not started:
-                    self.scheduler.start(self.clock.t)  # the task grid sits on the ticks
+                if not started:  # the task grid sits on the ticks, at this robot's phase
+                    phase = self.phase if offset else 0.0
+                    self.scheduler.start(self.clock.t + offset, phase, self.clock.dt)
                     self.brain.keys.epoch = self.clock.epoch  # the frames bind to the mission
                     started = True
                 self.scheduler.run_due(now)
@@ -279,6 +295,13 @@ class Agent:
     def close(self) -> None:
         self._stop.set()
         self.mesh.close()
+
+    def _phase_offset(self) -> float:
+        """Sim seconds into a tick this robot's loops run: its phase when paced, none in
+        lockstep (where the sim waits) or unpaced."""
+        if self.clock.lockstep or not math.isfinite(self.clock.speedup):
+            return 0.0
+        return self.phase * self.clock.dt
 
     # ------------------------------------------------------------------ fast loop
     def _fast(self, t: float) -> None:
