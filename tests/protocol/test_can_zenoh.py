@@ -346,14 +346,18 @@ def test_python_can_logger_prints_frames_from_another_process(tmp_path, mode):
                 return True
         return False
 
+    def said() -> str:  # what the logger printed, and whether it is still there
+        rc = proc.poll()
+        return "".join(out) + ("(still running)" if rc is None else f"(exited with {rc})")
+
     try:
-        assert until(lambda s: "Connected to ZenohBus" in s), "".join(out)
+        assert until(lambda s: "Connected to ZenohBus" in s), said()
         assert "asr_zenoh channel 1" in out[-1]
         heard = False
         while not heard and time.monotonic() < deadline:  # the logger's link comes up
             bus.send(can.Message(arbitration_id=PROBE, is_extended_id=False, data=b"\0"))
             heard = until(lambda s: "7ff" in s.lower(), within=0.1)
-        assert heard, "".join(out)
+        assert heard, said()
         frames = [bytes([i, 0xA5, i]) for i in range(5)]
         for data in frames:
             bus.send(can.Message(arbitration_id=0x123, is_extended_id=False, data=data))
@@ -365,7 +369,7 @@ def test_python_can_logger_prints_frames_from_another_process(tmp_path, mode):
                 printed.append(line)
             return len(printed) == len(frames)
 
-        assert until(got_all), "".join(out)
+        assert until(got_all), said()
         assert [w in p for w, p in zip(want, printed, strict=True)] == [True] * len(frames)
     finally:
         _stop(proc)
