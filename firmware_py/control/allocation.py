@@ -4,7 +4,7 @@ Method. Each jet is treated as a free 3D force vector u_i = T_i d_i in the body 
 with nozzle yaw over +-180 degrees and pitch over +-90 every direction is reachable, and
 a pump pushing one way makes the direction unique (T_i = |u_i|, yaw = atan2(u_y, u_x),
 pitch = atan2(u_z, |u_xy|)). The wrench is linear in the twelve components,
-[F; tau] = B u, with B from ``protocol.vehicle.jet_positions``; the allocation is the
+[F; tau] = B u, with B from ``protocol.vehicle.jet_wrench_matrix``; the allocation is the
 minimum-norm u (least sum of squared thrusts, every jet weighted alike), and the wrench
 actually made is computed back from the angles, as ``protocol.vehicle.wrench`` does.
 
@@ -82,7 +82,6 @@ from protocol.vehicle import (
     JET_AZIMUTH_RAD,
     JET_RADIUS_M,
     N_JETS,
-    jet_positions,
     jet_wrench_matrix,
 )
 
@@ -118,10 +117,10 @@ _SINGULAR = 1e-9  # a singular value below this (absolute: B is O(0.1..1)) is a 
 
 
 _B = jet_wrench_matrix()
-_JET_XYZ = [tuple(p) for p in jet_positions().tolist()]
-_LEVEL_ROWS = tuple((int(a), int(b)) for a, b in _LEVELS)
 Rows = tuple[tuple[float, ...], ...]
-_B_LEVELS = tuple(tuple(tuple(r) for r in _B[rows].tolist()) for rows in _LEVELS)
+_B_ROWS: Rows = tuple(tuple(row) for row in _B.tolist())  # the solve's floats
+_LEVEL_ROWS = tuple((int(a), int(b)) for a, b in _LEVELS)
+_B_LEVELS = tuple((_B_ROWS[a], _B_ROWS[b]) for a, b in _LEVEL_ROWS)
 # Torque counted as the force at the jets' radius that makes it.
 _RESIDUAL_WEIGHT = np.array([1.0, 1.0, 1.0, *[1.0 / JET_RADIUS_M] * 3])
 # The bias pattern: the two jets on the right pushing right, the two on the left pushing
@@ -354,11 +353,11 @@ def allocate(
 
     thrust, yaw, pitch = [], [], []
     for i, (kind, mode_yaw) in enumerate(modes):
-        ux, uy, uz = u[3 * i : 3 * i + 3]
-        t, y, p = min(math.sqrt(ux * ux + uy * uy + uz * uz), thrust_max), 0.0, 0.0
         if kind == _IDLE:
             t, y, p = 0.0, prev_yaw[i], prev_pitch[i]
         else:
+            ux, uy, uz = u[3 * i : 3 * i + 3]
+            t = min(math.sqrt(ux * ux + uy * uy + uz * uz), thrust_max)
             y, p = math.atan2(uy, ux), math.atan2(uz, math.hypot(ux, uy))
             if kind != _FREE:
                 y = mode_yaw
@@ -382,19 +381,15 @@ def allocate(
 def _wrench(
     thrust: list[float], yaw: list[float], pitch: list[float]
 ) -> tuple[list[float], list[float]]:
-    """protocol.vehicle.wrench for one command, written out on floats (a fifth of its cost
-    on four jets; a test holds the two equal)."""
-    force, torque = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
-    for t, psi, theta, (rx, ry, rz) in zip(thrust, yaw, pitch, _JET_XYZ, strict=True):
+    """The force and torque the jets make at these angles: their force vectors through B,
+    as protocol.vehicle.wrench does, on floats (a fifth of its cost on four jets; a test
+    holds the two equal)."""
+    u: list[float] = []
+    for t, psi, theta in zip(thrust, yaw, pitch, strict=True):
         c = t * math.cos(theta)
-        fx, fy, fz = c * math.cos(psi), c * math.sin(psi), t * math.sin(theta)
-        force[0] += fx
-        force[1] += fy
-        force[2] += fz
-        torque[0] += ry * fz - rz * fy
-        torque[1] += rz * fx - rx * fz
-        torque[2] += rx * fy - ry * fx
-    return force, torque
+        u += (c * math.cos(psi), c * math.sin(psi), t * math.sin(theta))
+    w = [sum(map(operator.mul, row, u)) for row in _B_ROWS]
+    return w[:3], w[3:]
 
 
 def setpoints(cmd: JetCommand, counter: int, enable: bool) -> list[ThrusterSetpoint]:
