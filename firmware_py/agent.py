@@ -197,6 +197,7 @@ class Agent:
         self.speed = cfg.model.max_speed_m_s
         self.hold_at: np.ndarray | None = None
         self.last = Health()
+        self._readings: list[m.Readings] = []  # the ticks' readings the fast loop has not taken
         self.imu: m.Imu | None = None
         self.intensity: float | None = None  # the reading the brain has not used yet
         self.last_intensity: float | None = None  # the last reading: for telemetry
@@ -257,20 +258,21 @@ class Agent:
         try:
             while not stop.is_set() and not self.sim_gone:
                 try:
-                    arrived, tick = self.mesh.ticks.get(timeout=0.1)
+                    arrived, readings = self.mesh.ticks.get(timeout=0.1)
                 except queue.Empty:  # no tick yet: look at ``stop`` again
                     continue
                 try:
-                    fresh = self.clock.on_tick(tick, arrived)
+                    fresh = self.clock.on_tick(readings.clock, arrived)
                 except ClockError:  # not the sim's: it neither runs the loop nor shows it live
-                    self.mesh.rejected[T.CLOCK.name] += 1
+                    self.mesh.rejected[T.SENSORS.name] += 1
                     continue
                 self._loop_wall = self._tick_wall = time.monotonic()
                 if not fresh:
-                    if self.clock.lockstep and tick.tick == self.clock.tick:
+                    if self.clock.lockstep and readings.clock.tick == self.clock.tick:
                         self.mesh.ack(self.clock.tick, self.can.sent)  # a repeat: re-ack
                         self._loop_wall = None
                     continue
+                self._readings.append(readings)  # for the fast loop (a repeat carries the same)
                 offset = self._phase_offset()
                 if offset:
                     stop.wait(max(arrived + offset / self.clock.speedup - time.monotonic(), 0.0))
@@ -318,22 +320,22 @@ class Agent:
         self._send_setpoints(self.jets, self.armed and self.failsafes.action is not Action.STOP)
 
     def _sensors_in(self) -> None:
-        q = self.mesh.sensors
-        while q:
-            msg = q.popleft()
-            if isinstance(msg, m.Imu):
-                self.imu = msg
-                self.last.imu = msg.t
-                self.ekf.predict(msg)
-            elif isinstance(msg, m.Depth):
-                self.ekf.update_depth(msg)
-            elif isinstance(msg, m.Fix):
-                self.ekf.update_fix(msg)
-                self.new_fixes.append(msg)  # for GPS_RAW_INT
-            elif isinstance(msg, m.Intensity):
-                self.intensity = self.last_intensity = msg.value
-            elif isinstance(msg, m.Sonar):
-                self.sonar = msg
+        """The readings of the ticks since the last run, in the order the sim made them."""
+        for r in self._readings:
+            if r.imu is not None:
+                self.imu = r.imu
+                self.last.imu = r.imu.t
+                self.ekf.predict(r.imu)
+            if r.depth is not None:
+                self.ekf.update_depth(r.depth)
+            if r.intensity is not None:
+                self.intensity = self.last_intensity = r.intensity.value
+            if r.sonar is not None:
+                self.sonar = r.sonar
+            for fix in r.fixes:
+                self.ekf.update_fix(fix)
+                self.new_fixes.append(fix)  # for GPS_RAW_INT
+        self._readings.clear()
 
     def _can_in(self, t: float) -> None:
         while (frame := self.bus.recv(timeout=0.0)) is not None:

@@ -22,7 +22,8 @@ class _Msg(msgspec.Struct, frozen=True, array_like=True, forbid_unknown_fields=F
     pass
 
 
-# Sensors: what a robot's instruments measure, with noise, published by the sim bridge.
+# Sensors: what a robot's instruments measure, with noise; the sim bridge sends them in a
+# robot's Readings (below).
 class Imu(_Msg):
     t: float
     accel_m_s2: Vec3  # specific force, body frame (x forward, y right, z down)
@@ -78,6 +79,20 @@ class Clock(_Msg):
     # Unix time (s) of the sim's tick 0: sim time t is Unix time start_unix + t in the CAN
     # logs (0: a sim before this field, and the logs then carry sim time alone)
     start_unix: float = 0.0
+
+
+class Readings(_Msg):
+    """One robot's tick: the clock and every reading of its instruments due at it, in one
+    message (as PX4's lockstep runs on the timestamps of HIL_SENSOR). The agent runs its
+    loops on the clock it carries; a sensor with nothing due at the tick is None. Fixes
+    arrive late by their travel time, so more than one may land on a tick."""
+
+    clock: Clock
+    imu: Imu | None = None
+    depth: Depth | None = None
+    intensity: Intensity | None = None
+    sonar: Sonar | None = None
+    fixes: tuple[Fix, ...] = ()
 
 
 class ClockAck(_Msg):
@@ -263,11 +278,7 @@ class FaultCommand(_Msg):
 
 
 MESSAGE_TYPES: tuple[type[_Msg], ...] = (
-    Imu,
-    Depth,
-    Intensity,
-    Sonar,
-    Fix,
+    Readings,
     Truth,
     Clock,
     ClockAck,

@@ -130,13 +130,14 @@ def robot_id_from_key(key: str) -> int:
     raise ValueError(f"no robot id in key {key!r}")
 
 
-IMU = Topic("imu", "sim/{id}/sensors/imu", m.Imu, "sim", "agent", "IMU at its rate")
-DEPTH = Topic("depth", "sim/{id}/sensors/depth", m.Depth, "sim", "agent", "pressure depth")
-INTENSITY = Topic(
-    "intensity", "sim/{id}/sensors/intensity", m.Intensity, "sim", "agent", "Eq. 1 measured"
+SENSORS = Topic(
+    "sensors",
+    "sim/{id}/sensors",
+    m.Readings,
+    "sim",
+    "agent",
+    "the tick and the robot's readings due at it, one message a tick",
 )
-SONAR = Topic("sonar", "sim/{id}/sensors/sonar", m.Sonar, "sim", "agent", "six sonar ranges")
-FIX = Topic("fix", "sim/{id}/sensors/fix", m.Fix, "sim", "agent", "USBL fix, late by travel time")
 TRUTH = Topic(
     "truth",
     "sim/{id}/truth",
@@ -145,7 +146,14 @@ TRUTH = Topic(
     "acoustic, recorder, evaluation (never an agent)",
     "the robot's true state",
 )
-CLOCK = Topic("clock", "clock", m.Clock, "sim", "every process", "sim time, one per tick")
+CLOCK = Topic(
+    "clock",
+    "clock",
+    m.Clock,
+    "sim",
+    "acoustic, launcher, tools (an agent takes it in its sensors)",
+    "sim time, one per tick",
+)
 CLOCK_ACK = Topic(
     "clock_ack", "clock/ack/{id}", m.ClockAck, "agent", "sim", "lockstep: tick finished"
 )
@@ -194,11 +202,7 @@ FAULTS = Topic(
 )
 
 TOPICS: tuple[Topic, ...] = (
-    IMU,
-    DEPTH,
-    INTENSITY,
-    SONAR,
-    FIX,
+    SENSORS,
     TRUTH,
     CLOCK,
     CLOCK_ACK,
@@ -211,5 +215,6 @@ TOPICS: tuple[Topic, ...] = (
     SIM_STATS,
     FAULTS,
 )
-# What an agent may subscribe to: its sensors, the clock, its modem. Never truth.
-AGENT_READABLE = frozenset({IMU, DEPTH, INTENSITY, SONAR, FIX, CLOCK, ACOUSTIC_RX, CAN_ESC})
+# What an agent may subscribe to: its sensors (which carry the clock), its modem, its
+# thruster bus. Never truth.
+AGENT_READABLE = frozenset({SENSORS, ACOUSTIC_RX, CAN_ESC})

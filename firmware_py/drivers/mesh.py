@@ -1,7 +1,8 @@
-"""The agent's side of the Zenoh mesh: its sensors, the clock and its modem, buffered.
+"""The agent's side of the Zenoh mesh: its ticks (each with its sensor readings) and its
+modem, buffered.
 
-Zenoh calls back on its own threads; each callback only decodes and appends to a deque
-(thread-safe for append/popleft), so the agent's loops read at their own pace. Frames
+Zenoh calls back on its own threads; each callback only decodes and queues (a deque is
+thread-safe for append/popleft), so the agent's loops read at their own pace. Frames
 that do not decode are counted, never raised. Only topics in ``AGENT_READABLE`` are
 subscribed: an agent never reads truth.
 """
@@ -19,29 +20,23 @@ import zenoh
 from protocol import messages as m
 from protocol import topics as T
 
-SENSOR_TOPICS = (T.IMU, T.DEPTH, T.INTENSITY, T.SONAR, T.FIX)
-
 
 class Mesh:
     def __init__(self, session: Any, robot_id: int) -> None:
         self.session = session
         self.id = robot_id
-        self.sensors: deque[m.Imu | m.Depth | m.Intensity | m.Sonar | m.Fix] = deque()
-        # (wall time it arrived, tick): lateness then counts the time a tick waited here
-        self.ticks: queue.SimpleQueue[tuple[float, m.Clock]] = queue.SimpleQueue()
+        # (wall time it arrived, a tick and its readings): lateness then counts the time a
+        # tick waited here
+        self.ticks: queue.SimpleQueue[tuple[float, m.Readings]] = queue.SimpleQueue()
         self.rx: deque[m.AcousticRx] = deque()
         self.rejected: Counter[str] = Counter()
         self.modem_frames = 0  # acoustic frames handed to the modem so far
         self.rx_through = -1.0  # lockstep: the emulator has delivered everything up to here
         subs: list[tuple[T.Topic, Callable[[Any], object]]] = [
-            (t, self.sensors.append) for t in SENSOR_TOPICS
-        ]
-        subs += [
-            (T.CLOCK, lambda c: self.ticks.put((time.monotonic(), c))),
+            (T.SENSORS, lambda r: self.ticks.put((time.monotonic(), r))),
             (T.ACOUSTIC_RX, self._on_rx),
         ]
         assert all(t in T.AGENT_READABLE for t, _ in subs)
-        # robot_id on the clock too: a topic that is not per-robot ignores it
         self._subs = [
             t.subscribe(session, sink, robot_id=robot_id, rejected=self.rejected)
             for t, sink in subs

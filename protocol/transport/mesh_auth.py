@@ -221,8 +221,7 @@ def may_get(role: str) -> list[str]:
     if not role.startswith("agent-"):
         return [f"{PREFIX}/**"]
     n = int(role.split("-")[1])
-    return [f"{PREFIX}/clock", f"{PREFIX}/sim/{n}/sensors/**", f"{PREFIX}/acoustic/rx/{n}",
-            f"{PREFIX}/can/{n}/esc"]  # fmt: skip
+    return [f"{PREFIX}/sim/{n}/sensors", f"{PREFIX}/acoustic/rx/{n}", f"{PREFIX}/can/{n}/esc"]
 
 
 def acl(roster: Iterable[int]) -> dict[str, Any]:

@@ -30,12 +30,26 @@ from protocol.scenario import (
 
 Kind = Literal["kill", "restart", "gcs_stop", "gcs_resume", "inject"]
 
-# What a robot takes off the mesh, and a well-formed message of each for garbling.
-_SAMPLES: tuple[tuple[T.Topic, m.Imu | m.Depth | m.Fix | m.Sonar | m.AcousticRx], ...] = (
-    (T.IMU, m.Imu(0.0, (0.0, 0.0, -9.8), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))),
-    (T.DEPTH, m.Depth(0.0, 10.0)),
-    (T.FIX, m.Fix(0.0, 0.0, (50.0, 50.0, 10.0), 1.0)),
-    (T.SONAR, m.Sonar(0.0, (10.0,) * 6, 10.0)),
+# What a robot takes off the mesh, and well-formed messages of each for garbling: its
+# readings (every sensor in turn) and its modem's frames.
+_CLOCK = m.Clock(0, 0.0, 0.02, "realtime", 1.0)
+_SAMPLES: tuple[tuple[T.Topic, m.Readings | m.AcousticRx], ...] = (
+    (
+        T.SENSORS,
+        m.Readings(
+            _CLOCK,
+            imu=m.Imu(0.0, (0.0, 0.0, -9.8), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
+            depth=m.Depth(0.0, 10.0),
+        ),
+    ),
+    (
+        T.SENSORS,
+        m.Readings(
+            _CLOCK,
+            sonar=m.Sonar(0.0, (10.0,) * 6, 10.0),
+            fixes=(m.Fix(0.0, 0.0, (50.0, 50.0, 10.0), 1.0),),
+        ),
+    ),
     (T.ACOUSTIC_RX, m.AcousticRx(0.0, 1, bytes(15), 10.0)),
 )
 

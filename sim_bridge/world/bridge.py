@@ -1,8 +1,9 @@
 """The sim bridge process: the robots and the water on the mesh.
 
 Each clock tick (50 Hz by default) it takes the CAN frames the agents sent, runs every
-robot's ESC emulator, steps the physics at its own rate, publishes the sensor readings
-that are due and the truth, puts the ESCs' frames on the buses, and announces the tick.
+robot's ESC emulator, steps the physics at its own rate, publishes the truth, puts the
+ESCs' frames on the buses, and announces the tick: to each robot in one message with the
+readings due for it (``asr/sim/<id>/sensors``), and to every other process on ``asr/clock``.
 In lockstep it waits, on the barrier of ``clock.py``, for every agent to finish the tick
 it announced, and steps the world to the next one meanwhile: the agents' set-points of
 tick k drive the ESCs from tick k+1, one tick late, as in real time (where frames sent
@@ -34,7 +35,7 @@ from protocol.transport.can_bus import send_frames
 from sim_bridge.world.clock import Barrier, Pacer
 from sim_bridge.world.esc import EscEmulator
 from sim_bridge.world.physics import Physics
-from sim_bridge.world.sensors import SensorSuite
+from sim_bridge.world.sensors import SensorSuite, per_robot
 
 log = logging.getLogger("asr.sim")
 
@@ -42,13 +43,6 @@ REANNOUNCE_S = 0.2  # lockstep: repeat a tick's announcement this often while wa
 # lockstep: an ack wakes the barrier; this is how often it looks at the buses besides
 # (frames on vcan travel apart from the acks; on asr_zenoh they come before them)
 BARRIER_LOOK_S = 0.002
-_TOPIC_OF = {
-    m.Imu: T.IMU,
-    m.Depth: T.DEPTH,
-    m.Intensity: T.INTENSITY,
-    m.Sonar: T.SONAR,
-    m.Fix: T.FIX,
-}
 
 
 @dataclass(frozen=True)
@@ -75,7 +69,7 @@ class SimBridge:
         self.tick = 0
         self.t = 0.0
         self.announced = 0  # the last tick announced: in lockstep, the one the agents are on
-        self._announcement = b""
+        self._announcement: list[tuple[Any, bytes]] = []  # (publisher, payload): to repeat
         self._readings: list[tuple[int, Any]] = []  # the last step's, until it is published
         self._esc_out: list[tuple[int, list[can.Message]]] = []
         # this mission's, on every tick: the agents bind their acoustic frames to it, so a
@@ -99,9 +93,7 @@ class SimBridge:
         )
         self._next_truth = 0.0
         pub = session.declare_publisher
-        self._pubs = {
-            (t.name, i): pub(t.key(i)) for t in (*_TOPIC_OF.values(), T.TRUTH) for i in self.ids
-        }
+        self._pubs = {(t.name, i): pub(t.key(i)) for t in (T.SENSORS, T.TRUTH) for i in self.ids}
         self._clock_pub = pub(T.CLOCK.key())
         self._stats_pub = pub(T.SIM_STATS.key())
         self._subs = [
@@ -183,10 +175,7 @@ class SimBridge:
         self._esc_out = [(rid, f) for rid in self.ids if (f := self.escs[rid].due(self.t))]
 
     def _publish(self) -> None:
-        """The readings, truth and ESC frames of the last step, then its tick."""
-        for i, msg in self._readings:
-            topic = _TOPIC_OF[type(msg)]
-            self._pubs[topic.name, self.ids[i]].put(topic.encode(msg))
+        """The truth and ESC frames of the last step, then its tick with its readings."""
         if self.t + 1e-9 >= self._next_truth:
             self._next_truth += 1.0 / self.opts.truth_hz
             self.publish_truth()
@@ -208,6 +197,8 @@ class SimBridge:
             self._pubs[T.TRUTH.name, rid].put(T.TRUTH.encode(msg))
 
     def announce(self) -> None:
+        """The tick: to each robot with the readings the last step made for it (one message,
+        so an agent never has a tick without its readings), then to every process."""
         mode = (
             "lockstep"
             if self.opts.lockstep
@@ -217,9 +208,19 @@ class SimBridge:
         )
         clock = m.Clock(self.tick, self.t, self.dt, mode, self.opts.speedup, self.epoch,
                         self.start_unix)  # fmt: skip
+        readings = per_robot(clock, self._readings, len(self.ids))
+        self._readings = []  # sent: a repeat of the tick carries the same bytes
         self.announced = self.tick
-        self._announcement = T.CLOCK.encode(clock)
-        self._clock_pub.put(self._announcement)
+        self._announcement = [
+            (self._pubs[T.SENSORS.name, rid], T.SENSORS.encode(r))
+            for rid, r in zip(self.ids, readings, strict=True)
+        ]
+        self._announcement.append((self._clock_pub, T.CLOCK.encode(clock)))
+        self._repeat_announcement()
+
+    def _repeat_announcement(self) -> None:
+        for pub, payload in self._announcement:
+            pub.put(payload)
 
     # ----------------------------------------------------------------- the loop
     def run(self, duration_s: float, stop: threading.Event) -> None:
@@ -261,7 +262,7 @@ class SimBridge:
                 return True
             if now >= repeat_at:  # an agent that joined late missed the announcement
                 repeat_at = now + REANNOUNCE_S
-                self._clock_pub.put(self._announcement)
+                self._repeat_announcement()
             self._acked.wait(BARRIER_LOOK_S)  # not a busy poll: the agents need the cores
             for rid, bus in self.buses.items():  # frames may be what we wait for
                 self._can_in(rid, bus)

@@ -1,7 +1,8 @@
 """The robots' instruments: noisy readings from the truth, each sensor at its own rate.
 
 Pure: no I/O, no clock; the sim bridge calls ``SensorSuite.due`` every tick with the
-truth of all robots and publishes what comes back. Robot index i is ``sc.robots[i]``.
+truth of all robots and publishes what comes back, one ``per_robot`` Readings a robot.
+Robot index i is ``sc.robots[i]``.
 
 Conventions (frames as ``protocol.vehicle``: world NED, body FRD, Z-Y-X attitude):
 
@@ -48,6 +49,23 @@ SONAR_AXES = np.array(
     [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64
 )
 _EPS = 1e-9  # in periods: float noise in t never moves a reading to the next call
+
+
+# a reading's field in a robot's Readings (fixes, several to a tick, go in ``fixes``)
+_FIELD_OF = {m.Imu: "imu", m.Depth: "depth", m.Intensity: "intensity", m.Sonar: "sonar"}
+
+
+def per_robot(clock: m.Clock, due: list[tuple[int, msgspec.Struct]], n: int) -> list[m.Readings]:
+    """Each of ``n`` robots' Readings of ``clock``'s tick, from ``SensorSuite.due``'s
+    (robot index, reading) pairs: one a robot, with nothing in it where nothing is due."""
+    fields: list[dict[str, msgspec.Struct]] = [{} for _ in range(n)]
+    fixes: list[list[m.Fix]] = [[] for _ in range(n)]
+    for i, msg in due:
+        if isinstance(msg, m.Fix):
+            fixes[i].append(msg)
+        else:
+            fields[i][_FIELD_OF[type(msg)]] = msg
+    return [m.Readings(clock, fixes=tuple(f), **kw) for kw, f in zip(fields, fixes, strict=True)]
 
 
 def intensity_reading(s: np.ndarray, c: Intensity, rng: np.random.Generator) -> np.ndarray:

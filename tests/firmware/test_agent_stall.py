@@ -74,7 +74,7 @@ def feed_ticks(agent: Agent, stop: threading.Event, mode: str = "realtime") -> t
     def feed() -> None:
         k = 0
         while not stop.is_set():
-            agent.mesh.ticks.put((time.monotonic(), m.Clock(k, k * DT, DT, mode, 1.0)))
+            agent.mesh.ticks.put((time.monotonic(), m.Readings(m.Clock(k, k * DT, DT, mode, 1.0))))
             k += mode != "lockstep"
             stop.wait(DT if mode != "lockstep" else 0.2)
 
@@ -165,12 +165,12 @@ def test_in_lockstep_a_silent_sim_is_not_a_stall_but_a_stuck_tick_is(agent_on_bu
     agent, _ = agent_on_bus
     blocked, release = block_fast_loop(agent)
     try:
-        agent.mesh.ticks.put((time.monotonic(), m.Clock(0, 0.0, DT, "lockstep", 1.0)))
+        agent.mesh.ticks.put((time.monotonic(), m.Readings(m.Clock(0, 0.0, DT, "lockstep", 1.0))))
         assert wait_until(lambda: agent.fast_task.runs == 1, 10)
         time.sleep(3 * TIMEOUT_S)  # no tick, no repeat
         assert agent.tripped.stall == 0 and agent.stall_watchdog == 0
         blocked.set()
-        agent.mesh.ticks.put((time.monotonic(), m.Clock(1, DT, DT, "lockstep", 1.0)))
+        agent.mesh.ticks.put((time.monotonic(), m.Readings(m.Clock(1, DT, DT, "lockstep", 1.0))))
         assert wait_until(lambda: agent.tripped.stall == 1, 5), "the stuck tick did not trip"
     finally:
         release.set()

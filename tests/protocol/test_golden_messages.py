@@ -26,27 +26,46 @@ def floats(*xs: float) -> bytes:
     return b"".join(f(x) for x in xs)
 
 
-# (message, its bytes); 0x9n is an array of n, 0xan a string of n, 0x8n a map of n
+# The readings a robot's Readings carries, (reading, its bytes); 0x9n is an array of n,
+# 0xan a string of n, 0x8n a map of n
+IMU = (
+    m.Imu(1.0, (0.5, 0.25, 9.75), (0.0, -0.5, 2.0), (0.0, 0.0, 1.5)),
+    b"\x94"
+    + f(1.0)
+    + (b"\x93" + floats(0.5, 0.25, 9.75))
+    + (b"\x93" + floats(0.0, -0.5, 2.0))
+    + (b"\x93" + floats(0.0, 0.0, 1.5)),
+)
+# one spelt out: 1.0 is 0x3ff0000000000000, 10.5 is 1.3125 * 2**3, 0x4025000000000000
+DEPTH = (m.Depth(1.0, 10.5), bytes.fromhex("92 cb3ff0000000000000 cb4025000000000000"))
+INTENSITY = (m.Intensity(2.0, 3.5), b"\x92" + floats(2.0, 3.5))
+SONAR = (
+    m.Sonar(1.0, (10.0, 3.0, 10.0, 10.0, 2.5, 10.0), 10.0),
+    b"\x93" + f(1.0) + b"\x96" + floats(10.0, 3.0, 10.0, 10.0, 2.5, 10.0) + f(10.0),
+)
+FIX = (
+    m.Fix(5.0, 4.75, (10.0, 20.0, 30.0), 0.5),
+    b"\x94" + floats(5.0, 4.75) + b"\x93" + floats(10.0, 20.0, 30.0) + f(0.5),
+)
+CLOCK = (  # the epoch, over 2**32, as uint 64 (0xcf); the start time a float 64
+    m.Clock(7, 0.14, 0.02, "lockstep", 1.0, 2**40, 1.8e9),
+    b"\x97\x07"
+    + floats(0.14, 0.02)
+    + b"\xa8lockstep"
+    + f(1.0)
+    + b"\xcf"
+    + (2**40).to_bytes(8, "big")
+    + f(1.8e9),
+)
+
+# (message, its bytes)
 GOLDEN = [
-    (
-        m.Imu(1.0, (0.5, 0.25, 9.75), (0.0, -0.5, 2.0), (0.0, 0.0, 1.5)),
-        b"\x94"
-        + f(1.0)
-        + (b"\x93" + floats(0.5, 0.25, 9.75))
-        + (b"\x93" + floats(0.0, -0.5, 2.0))
-        + (b"\x93" + floats(0.0, 0.0, 1.5)),
+    (  # every sensor, and two fixes: [clock, imu, depth, intensity, sonar, [fix, fix]]
+        m.Readings(CLOCK[0], IMU[0], DEPTH[0], INTENSITY[0], SONAR[0], (FIX[0], FIX[0])),
+        b"\x96" + CLOCK[1] + IMU[1] + DEPTH[1] + INTENSITY[1] + SONAR[1] + b"\x92" + FIX[1] * 2,
     ),
-    # one spelt out: 1.0 is 0x3ff0000000000000, 10.5 is 1.3125 * 2**3, 0x4025000000000000
-    (m.Depth(1.0, 10.5), bytes.fromhex("92 cb3ff0000000000000 cb4025000000000000")),
-    (m.Intensity(2.0, 3.5), b"\x92" + floats(2.0, 3.5)),
-    (
-        m.Sonar(1.0, (10.0, 3.0, 10.0, 10.0, 2.5, 10.0), 10.0),
-        b"\x93" + f(1.0) + b"\x96" + floats(10.0, 3.0, 10.0, 10.0, 2.5, 10.0) + f(10.0),
-    ),
-    (
-        m.Fix(5.0, 4.75, (10.0, 20.0, 30.0), 0.5),
-        b"\x94" + floats(5.0, 4.75) + b"\x93" + floats(10.0, 20.0, 30.0) + f(0.5),
-    ),
+    # a tick with nothing due: nil (0xc0) for each sensor, no fixes
+    (m.Readings(CLOCK[0]), b"\x96" + CLOCK[1] + b"\xc0" * 4 + b"\x90"),
     (
         m.Truth(1.0, 3, (1.0, 2.0, 3.0), (0.5, 0.0, 0.0), (0.0, 0.0, 0.25), 7),
         b"\x96"
@@ -57,16 +76,7 @@ GOLDEN = [
         + (b"\x93" + floats(0.0, 0.0, 0.25))
         + b"\x07",
     ),
-    (  # the epoch, over 2**32, as uint 64 (0xcf); the start time a float 64
-        m.Clock(7, 0.14, 0.02, "lockstep", 1.0, 2**40, 1.8e9),
-        b"\x97\x07"
-        + floats(0.14, 0.02)
-        + b"\xa8lockstep"
-        + f(1.0)
-        + b"\xcf"
-        + (2**40).to_bytes(8, "big")
-        + f(1.8e9),
-    ),
+    CLOCK,
     # 300 as uint 16 (0xcd), 70000 as uint 32 (0xce)
     (m.ClockAck(3, 300, 70000, 5), b"\x94\x03\xcd\x01\x2c\xce\x00\x01\x11\x70\x05"),
     (m.ClockAck(3, 7), b"\x94\x03\x07\x00\x00"),  # defaults are sent too
@@ -133,6 +143,9 @@ IDS = [type(msg).__name__ for msg, _ in GOLDEN]
 
 def test_every_message_type_has_golden_bytes():
     assert {type(msg) for msg, _ in GOLDEN} == set(m.MESSAGE_TYPES)
+    assert {m.Imu, m.Depth, m.Intensity, m.Sonar, m.Fix} == {
+        type(r) for r, _ in (IMU, DEPTH, INTENSITY, SONAR, FIX)
+    }  # every reading a Readings carries
 
 
 @pytest.mark.parametrize(("msg", "data"), GOLDEN, ids=IDS)
@@ -150,4 +163,5 @@ def test_fields_evolve_at_the_end():
     assert T.CLOCK_ACK.decode(b"\x92\x03\x07") == m.ClockAck(3, 7)
     old_clock = b"\x95\x07" + floats(0.14, 0.02) + b"\xa8lockstep" + f(1.0)  # before the epoch
     assert T.CLOCK.decode(old_clock) == m.Clock(7, 0.14, 0.02, "lockstep", 1.0, 0)
-    assert T.DEPTH.decode(b"\x93" + floats(1.0, 10.5) + b"\xa3new") == m.Depth(1.0, 10.5)
+    newer = b"\x97" + CLOCK[1] + b"\xc0" + DEPTH[1] + b"\xc0" * 2 + b"\x90" + b"\xa3new"
+    assert T.SENSORS.decode(newer) == m.Readings(CLOCK[0], depth=DEPTH[0])

@@ -117,10 +117,9 @@ def test_a_credentialed_agent_says_only_its_own_keys(mesh):
 
 
 def test_an_agent_is_sent_only_what_a_robot_may_know(mesh):
-    keys = ("asr/clock", "asr/sim/1/sensors/imu", "asr/sim/1/truth", "asr/sim/2/sensors/imu",
-            "asr/can/1/esc", "asr/can/2/esc")  # fmt: skip
-    assert arrived(mesh, "sim", "agent-1", keys) == [b"asr/can/1/esc", b"asr/clock",
-                                                     b"asr/sim/1/sensors/imu"]  # fmt: skip
+    keys = ("asr/clock", "asr/sim/1/sensors", "asr/sim/1/sensors/imu", "asr/sim/1/truth",
+            "asr/sim/2/sensors", "asr/can/1/esc", "asr/can/2/esc")  # fmt: skip
+    assert arrived(mesh, "sim", "agent-1", keys) == [b"asr/can/1/esc", b"asr/sim/1/sensors"]
 
 
 def test_the_credentials_command_makes_a_config_a_plain_zenoh_program_can_join_with(tmp_path):

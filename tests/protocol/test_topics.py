@@ -18,11 +18,14 @@ from protocol.transport.mesh_auth import MeshAuth
 from protocol.transport.zenoh_config import ZenohConfigError, config_dict, make_config
 
 SAMPLES: dict[type, msgspec.Struct] = {
-    m.Imu: m.Imu(1.0, (0.1, 0.2, 9.8), (0.0, 0.01, 0.02), (0.0, 0.0, 1.5)),
-    m.Depth: m.Depth(1.0, 10.5),
-    m.Intensity: m.Intensity(1.0, 3.5),
-    m.Sonar: m.Sonar(1.0, (10.0, 3.0, 10.0, 10.0, 2.5, 10.0), 10.0),
-    m.Fix: m.Fix(5.0, 4.97, (10.0, 20.0, 30.0), 0.5),
+    m.Readings: m.Readings(
+        m.Clock(50, 1.0, 0.02, "lockstep", 1.0),
+        m.Imu(1.0, (0.1, 0.2, 9.8), (0.0, 0.01, 0.02), (0.0, 0.0, 1.5)),
+        m.Depth(1.0, 10.5),
+        m.Intensity(1.0, 3.5),
+        m.Sonar(1.0, (10.0, 3.0, 10.0, 10.0, 2.5, 10.0), 10.0),
+        (m.Fix(1.0, 0.97, (10.0, 20.0, 30.0), 0.5),),
+    ),
     m.Truth: m.Truth(1.0, 3, (1.0, 2.0, 3.0), (0.1, 0.0, 0.0), (0.0, 0.0, 0.3), 0),
     m.Clock: m.Clock(7, 0.14, 0.02, "lockstep", 1.0),
     m.ClockAck: m.ClockAck(3, 7),
@@ -62,12 +65,13 @@ def test_keys_are_unique_and_under_the_prefix():
     assert T.ACOUSTIC_TX.key(3) == "asr/acoustic/tx/3"
     assert T.ACOUSTIC_RX.wildcard() == "asr/acoustic/rx/*"
     assert T.CLOCK.key() == "asr/clock"
-    assert T.robot_id_from_key("asr/sim/12/sensors/imu") == 12
+    assert T.SENSORS.key(3) == "asr/sim/3/sensors"
+    assert T.robot_id_from_key("asr/sim/12/sensors") == 12
 
 
 def test_per_robot_key_needs_an_id():
     with pytest.raises(ValueError, match="needs a robot id"):
-        T.IMU.key()
+        T.SENSORS.key()
 
 
 def test_agents_may_not_read_truth():
@@ -76,15 +80,15 @@ def test_agents_may_not_read_truth():
 
 
 def test_wrong_type_refused_on_encode():
-    with pytest.raises(TypeError, match="topic imu carries Imu, not"):
-        T.IMU.encode(SAMPLES[m.Depth])
+    with pytest.raises(TypeError, match="topic sensors carries Readings, not"):
+        T.SENSORS.encode(SAMPLES[m.Truth])
 
 
 def test_errors_name_the_topic_and_the_problem():
     with pytest.raises(T.MessageError) as err:
-        T.DEPTH.decode(b"\x92\xc3\xc3")  # [true, true]: an array, but not of floats
-    assert err.value.topic == "depth" and "float" in err.value.problem
-    assert str(err.value) == f"depth: {err.value.problem}"
+        T.CLOCK_ACK.decode(b"\x92\xc3\xc3")  # [true, true]: an array, but not of ints
+    assert err.value.topic == "clock_ack" and "int" in err.value.problem
+    assert str(err.value) == f"clock_ack: {err.value.problem}"
     with pytest.raises(ValueError, match="no robot id in key 'asr/clock'"):
         T.robot_id_from_key("asr/clock")
 
@@ -108,6 +112,11 @@ def test_garbage_raises_only_message_error(topic):
 
 
 SIM = MeshAuth(default_key(), "sim", (1, 2, 3))
+
+
+def readings(t: float, depth_m: float) -> m.Readings:
+    """A tick at ``t`` whose one reading is a depth."""
+    return m.Readings(m.Clock(round(t / 0.02), t, 0.02, "realtime", 1.0), depth=m.Depth(t, depth_m))
 
 
 def test_config_has_multicast_scouting_off():
@@ -137,16 +146,17 @@ def test_two_sessions_exchange_a_typed_message_on_loopback():
     hub = zenoh.open(make_config(connect=[], listen=[ep], auth=SIM))
     peer = mesh_session(ep)
     try:
-        got: list[m.Intensity] = []
+        got: list[m.Readings] = []
         peer.declare_subscriber(
-            T.INTENSITY.wildcard(), lambda s: got.append(T.INTENSITY.decode(s.payload.to_bytes()))
+            T.SENSORS.wildcard(), lambda s: got.append(T.SENSORS.decode(s.payload.to_bytes()))
         )
-        pub = hub.declare_publisher(T.INTENSITY.key(2))
+        pub = hub.declare_publisher(T.SENSORS.key(2))
+        sent = readings(1.0, 4.2)
         deadline = time.monotonic() + 10
         while not got and time.monotonic() < deadline:
-            pub.put(T.INTENSITY.encode(m.Intensity(1.0, 4.2)))
+            pub.put(T.SENSORS.encode(sent))
             time.sleep(0.05)
-        assert got and got[0] == m.Intensity(1.0, 4.2)
+        assert got and got[0] == sent
     finally:
         peer.close()
         hub.close()
@@ -155,40 +165,41 @@ def test_two_sessions_exchange_a_typed_message_on_loopback():
 def test_subscribe_delivers_good_messages_and_counts_bad_bytes_on_loopback():
     import zenoh
 
-    def keep(msg: m.Depth) -> None:  # a sink refuses a message the way decode does
-        if msg.depth_m < 0:
-            raise T.MessageError("depth", "above the surface")
+    def keep(msg: m.Readings) -> None:  # a sink refuses a message the way decode does
+        if msg.depth is not None and msg.depth.depth_m < 0:
+            raise T.MessageError("sensors", "above the surface")
         got.append(msg)
 
     ep = mesh_endpoint()
     hub = zenoh.open(make_config(connect=[], listen=[ep], auth=SIM))
     peer = mesh_session(ep)
     try:
-        got: list[m.Depth] = []
-        every: list[m.Depth] = []
+        got: list[m.Readings] = []
+        every: list[m.Readings] = []
         rejected: Counter[str] = Counter()
         subs = [
-            T.DEPTH.subscribe(peer, keep, robot_id=2, rejected=rejected),
-            T.DEPTH.subscribe(peer, every.append),  # every robot, nothing counted
+            T.SENSORS.subscribe(peer, keep, robot_id=2, rejected=rejected),
+            T.SENSORS.subscribe(peer, every.append),  # every robot, nothing counted
         ]
-        pub, other = hub.declare_publisher(T.DEPTH.key(2)), hub.declare_publisher(T.DEPTH.key(3))
-        good, last = m.Depth(1.0, 10.5), m.Depth(9.0, 1.0)
+        pub = hub.declare_publisher(T.SENSORS.key(2))
+        other = hub.declare_publisher(T.SENSORS.key(3))
+        good, last = readings(1.0, 10.5), readings(9.0, 1.0)
         deadline = time.monotonic() + 10
         while not got and time.monotonic() < deadline:  # until the route is up
-            pub.put(T.DEPTH.encode(good))
+            pub.put(T.SENSORS.encode(good))
             time.sleep(0.05)
         assert got and got[0] == good
-        garbage = [b"", b"\xc1", T.DEPTH.encode(good)[:-1], T.IMU.encode(SAMPLES[m.Imu])]
-        for data in [*garbage, T.DEPTH.encode(m.Depth(1.5, -1.0))]:
+        garbage = [b"", b"\xc1", T.SENSORS.encode(good)[:-1], T.TRUTH.encode(SAMPLES[m.Truth])]
+        for data in [*garbage, T.SENSORS.encode(readings(1.5, -1.0))]:
             pub.put(data)
-        other.put(T.DEPTH.encode(m.Depth(2.0, 3.0)))  # robot 3's key
-        pub.put(T.DEPTH.encode(last))  # after the garbage: the callbacks survived it
+        other.put(T.SENSORS.encode(readings(2.0, 3.0)))  # robot 3's key
+        pub.put(T.SENSORS.encode(last))  # after the garbage: the callbacks survived it
         while last not in got or last not in every:
             assert time.monotonic() < deadline
             time.sleep(0.01)
-        assert rejected == Counter({"depth": len(garbage) + 1})
-        assert {d.t for d in got} == {1.0, 9.0}
-        assert {d.t for d in every} == {1.0, 1.5, 2.0, 9.0}
+        assert rejected == Counter({"sensors": len(garbage) + 1})
+        assert {r.clock.t for r in got} == {1.0, 9.0}
+        assert {r.clock.t for r in every} == {1.0, 1.5, 2.0, 9.0}
         for sub in subs:
             sub.undeclare()
     finally:

@@ -59,7 +59,7 @@ def test_corrupt_messages_never_decode():
         topics.add(topic.name)
         with pytest.raises(T.MessageError):
             topic.decode(payload)
-    assert {"imu", "depth", "fix", "sonar", "acoustic_rx"} == topics
+    assert {"sensors", "acoustic_rx"} == topics
 
 
 def test_forged_frames_are_well_formed_but_fail_authentication():

@@ -14,13 +14,11 @@ from protocol.scenario import intensity as eq1
 from protocol.vehicle import GRAVITY_M_S2, rotation
 from sim_bridge.study.kinematics import BEAMS, KinematicSwarm
 from sim_bridge.world.raycast import ranges
-from sim_bridge.world.sensors import SensorSuite
+from sim_bridge.world.sensors import SensorSuite, per_robot
 from sim_bridge.world.water import sound_speed_mackenzie
 
 PAPER = load_scenario(SCENARIOS / "paper.toml")
 ZERO = np.zeros((6, 3))  # the paper's six robots at rest, level
-TOPIC = {m.Imu: topics.IMU, m.Depth: topics.DEPTH, m.Intensity: topics.INTENSITY}
-TOPIC |= {m.Sonar: topics.SONAR, m.Fix: topics.FIX}
 
 
 def with_sensors(sc, **tables):
@@ -310,12 +308,17 @@ def test_dropout_suppresses_and_then_resumes():
         suite.dropout(0, "gps", 5.0)
 
 
-def test_deterministic_by_seed_and_every_message_goes_on_its_topic():
+def test_deterministic_by_seed_and_every_reading_goes_in_its_robots_readings():
     pos = paper_positions()
     a = run(SensorSuite(PAPER, 11), 6.0, 0.01, pos)
     b = run(SensorSuite(PAPER, 11), 6.0, 0.01, pos)
     c = run(SensorSuite(PAPER, 12), 6.0, 0.01, pos)
     assert a == b and a != c
-    for _, _, msg in a:
-        topic = TOPIC[type(msg)]
-        assert topic.decode(topic.encode(msg)) == msg
+    for t in sorted({t for t, _, _ in a}):
+        due = [(i, msg) for u, i, msg in a if u == t]
+        clock = m.Clock(round(t / 0.01), t, 0.01, "lockstep", 1.0)
+        out = [topics.SENSORS.decode(topics.SENSORS.encode(r)) for r in per_robot(clock, due, 6)]
+        assert all(r.clock == clock for r in out)
+        got = [(i, x) for i, r in enumerate(out) for x in (r.imu, r.depth, r.intensity, r.sonar)]
+        got += [(i, f) for i, r in enumerate(out) for f in r.fixes]
+        assert sorted(map(repr, (g for g in got if g[1] is not None))) == sorted(map(repr, due))

@@ -13,6 +13,7 @@ import queue
 import subprocess
 import time
 
+import msgspec
 import pytest
 import zenoh
 from helpers import ONE_ROBOT, Processes, mesh_endpoint, mesh_session, small_scenario
@@ -138,7 +139,8 @@ def test_runtime_faults_the_scenario_would_refuse_are_refused_and_counted(
 
 def test_a_forged_tick_does_not_freeze_an_agent(tmp_path, procs, attacker):
     """Before: one ``Clock(tick = 2**62)`` on ``asr/clock`` became the agent's clock, every
-    real tick after it was 'old', and its loop stopped."""
+    real tick after it was 'old', and its loop stopped. The agent's ticks now come with its
+    readings (``asr/sim/<id>/sensors``): forged there, and refused."""
     sc = tmp_path / "one.toml"
     sc.write_text(ONE_ROBOT)
     ep = mesh_endpoint()
@@ -153,11 +155,11 @@ def test_a_forged_tick_does_not_freeze_an_agent(tmp_path, procs, attacker):
         m.Clock(first_tick := round(first.t / 0.02) + 40, first_tick * 0.02, 0.01, "realtime", 1.0),
     ]
     for c in forged:
-        s.put(T.CLOCK.key(), T.CLOCK.encode(c))
+        s.put(T.SENSORS.key(1), T.SENSORS.encode(m.Readings(c)))
     # on the sim's time: the forged clock's would be 2**62 ticks on
     later = wait_for(status, lambda x: first.t + 4.0 <= x.t < first.t + 60.0, 15.0)
     assert later is not None, "the agent's loop stopped after the forged ticks"
-    assert later.counters.mesh_rejected.get("clock", 0) >= len(forged)
+    assert later.counters.mesh_rejected.get("sensors", 0) >= len(forged)
 
 
 def test_a_forged_ack_does_not_stall_the_lockstep(tmp_path, procs, attacker):
@@ -171,8 +173,9 @@ def test_a_forged_ack_does_not_stall_the_lockstep(tmp_path, procs, attacker):
     procs.start("agent", "--scenario", str(sc), "--id", "1", "--connect", ep, "--gcs", "none",
                 "--goto", "50,50,25")  # fmt: skip
     s = attacker(ep, "agent-1")  # the agent whose acks it forges
-    ticks = collect(s, T.CLOCK, T.CLOCK.key())
-    stats = collect(attacker(ep), T.SIM_STATS, T.SIM_STATS.key())  # not sent to an agent
+    observer = attacker(ep)  # the clock and the stats are not sent to an agent
+    ticks = collect(observer, T.CLOCK, T.CLOCK.key())
+    stats = collect(observer, T.SIM_STATS, T.SIM_STATS.key())
     assert wait_for(ticks, lambda c: c.t >= 2.0, 90.0) is not None, "lockstep did not start"
     now = latest(ticks)
     s.put(T.CLOCK_ACK.key(1), T.CLOCK_ACK.encode(m.ClockAck(1, now.tick, 2**40, 0)))
@@ -193,17 +196,22 @@ DISARMED = small_scenario(
 FORGED_FIX = (75.0, 50.0, 20.0)  # robot 2 is at x = 50
 
 
-def _forgeries(t: float) -> list[tuple[str, bytes]]:
+def _forgeries(clock: m.Clock) -> list[tuple[str, bytes]]:
     """What moved a disarmed robot 2.5 m, or its estimate 25.3 m, on the open mesh: its
-    four jets enabled at full thrust, and six USBL fixes 25 m off."""
+    four jets enabled at full thrust, and six USBL fixes 25 m off (now each on a tick just
+    ahead of the sim's ``clock``, as the readings of a tick come)."""
     frames = []
     for jet in range(4):
         msg = thrusters.encode(thrusters.ThrusterSetpoint(jet, 1.0, 0.0, 0.0, 0, True))
         frame = m.CanFrame(7, jet, time.time(), msg.arbitration_id, False, False, False, False,
                            msg.dlc, bytes(msg.data))  # fmt: skip
         frames.append((T.CAN_FC.key(2), T.CAN_FC.encode(m.CanFrames((frame,)))))
-    fix = m.Fix(t, t - 0.1, FORGED_FIX, 0.5)
-    return frames + [(T.FIX.key(2), T.FIX.encode(fix))] * 6
+    for k in range(1, 7):
+        tick = clock.tick + 5 * k
+        ahead = msgspec.structs.replace(clock, tick=tick, t=tick * clock.dt)
+        fixes = (m.Fix(ahead.t, ahead.t - 0.1, FORGED_FIX, 0.5),)
+        frames.append((T.SENSORS.key(2), T.SENSORS.encode(m.Readings(ahead, fixes=fixes))))
+    return frames
 
 
 @pytest.fixture
@@ -242,7 +250,7 @@ def test_without_the_mission_key_a_session_neither_hears_nor_is_heard(disarmed, 
     strangers = [attacker(ep, None), attacker(ep, "agent-2", bytes(range(40, 72)))]
     heard = [collect(s, T.CLOCK, T.CLOCK.key()) for s in strangers]
     time.sleep(2.0)  # their links would be up by now
-    now = latest(ticks).t
+    now = latest(ticks)
     loss = CanLoss(at_s=0.0, duration_s=60.0, rate=1.0, robot=2)
     for s in strangers:
         for key, payload in _forgeries(now):
@@ -262,8 +270,9 @@ def test_a_credentialed_agent_cannot_publish_as_another(disarmed, attacker):
     on_bus = collect(observer, T.CAN_FC, T.CAN_FC.key(2))
     robot1 = attacker(ep, "agent-1")
     its_truth = collect(robot1, T.TRUTH, T.TRUTH.wildcard())
+    ticks = collect(observer, T.CLOCK, T.CLOCK.key())
     before = (latest(truth), latest(status, 60.0))
-    for key, payload in _forgeries(before[0].t):
+    for key, payload in _forgeries(latest(ticks)):
         robot1.put(key, payload)
     robot1.put(T.CLOCK_ACK.key(2), T.CLOCK_ACK.encode(m.ClockAck(2, 10**6, 2**40, 0)))
     _unmoved(truth, status, before)
