@@ -17,7 +17,7 @@ from protocol.scenario import AcousticLoss
 from protocol.topics import TOPICS
 
 RUNS = 3
-# 14 topics x 2 directions x RUNS x RUN_SECONDS stays under 15 s in all.
+# 12 topics x 2 directions x RUNS x RUN_SECONDS stays under 15 s in all.
 RUN_SECONDS = 0.15
 BATCH = 1000  # calls between two looks at the clock
 
@@ -25,11 +25,11 @@ _FRAME = encode(Notice(3, 17, TargetRef(3, 1), (42.1, 53.0, 10.2), 3.62), defaul
 _LOOP = m.LoopFigures(50.0, 90_000, 0.12, 0.9, 2.4, 3, 0)
 
 SAMPLES: dict[type, object] = {
-    m.Imu: m.Imu(12.34, (0.11, -0.02, 9.79), (0.001, -0.002, 0.013), (0.01, -0.02, 1.57)),
-    m.Depth: m.Depth(12.34, 10.52),
-    m.Intensity: m.Intensity(12.34, 3.62),
-    m.Sonar: m.Sonar(12.34, (10.0, 3.2, 10.0, 10.0, 2.5, 10.0), 10.0),
-    m.Fix: m.Fix(12.34, 12.31, (41.8, 52.7, 10.4), 0.5),
+    m.Readings: m.Readings(  # a tick's: the IMU's reading, and the depth's every fifth
+        m.Clock(617, 12.34, 0.02, "lockstep", 1.0),
+        m.Imu(12.34, (0.11, -0.02, 9.79), (0.001, -0.002, 0.013), (0.01, -0.02, 1.57)),
+        m.Depth(12.34, 10.52),
+    ),
     m.Truth: m.Truth(12.34, 3, (42.0, 53.1, 10.3), (0.31, 0.02, -0.01), (0.0, 0.01, 1.57), 0),
     m.Clock: m.Clock(617, 12.34, 0.02, "lockstep", 1.0),
     m.ClockAck: m.ClockAck(3, 617),
@@ -62,6 +62,14 @@ SAMPLES: dict[type, object] = {
             mavlink=m.MavlinkCounts(390),
             modem=m.ModemCounts(41, 163),
         ),
+    ),
+    m.SimStats: m.SimStats(
+        12.34,
+        617,
+        2.8,
+        {str(i): {"can_received": 2468, "esc_frames": 2468, "collisions": 0} for i in range(1, 7)},
+        0,
+        [],
     ),
     m.FaultCommand: m.FaultCommand(AcousticLoss(at_s=300.0, duration_s=120.0, rate=0.3)),
 }
