@@ -177,10 +177,11 @@ class Agent:
         slot = cfg.roster.index(self.id) if self.id in cfg.roster else 0
         self.phase = PHASE_SPREAD * slot / max(len(cfg.roster), 1)
         self.fast_task = Task("fast", 50.0, 0.005, self._fast)
+        self.modem_rx_task = Task("modem_rx", 5.0, 0.002, self._modem_rx)
         self.scheduler = Scheduler(
             [
                 self.fast_task,
-                Task("modem_rx", 5.0, 0.002, self._modem_rx),
+                self.modem_rx_task,
                 Task("stage", 5.0, 0.020, self._stage),
                 Task("modem_tx", 5.0, 0.002, self._modem_tx),
                 Task("heartbeat", 1.0, 0.005, self._heartbeat),
@@ -269,7 +270,7 @@ class Agent:
                 self._loop_wall = self._tick_wall = time.monotonic()
                 if not fresh:
                     if self.clock.lockstep and readings.clock.tick == self.clock.tick:
-                        self.mesh.ack(self.clock.tick, self.can.sent)  # a repeat: re-ack
+                        self._ack()  # a repeat: re-ack
                         self._loop_wall = None
                     continue
                 self._readings.append(readings)  # for the fast loop (a repeat carries the same)
@@ -284,7 +285,7 @@ class Agent:
                     started = True
                 self.scheduler.run_due(now)
                 if self.clock.lockstep:
-                    self.mesh.ack(self.clock.tick, self.can.sent)
+                    self._ack()
                     self._loop_wall = None
                 if now >= duration_s:
                     break
@@ -297,6 +298,14 @@ class Agent:
     def close(self) -> None:
         self._stop.set()
         self.mesh.close()
+
+    def _ack(self) -> None:
+        """Lockstep: this tick is done. It names the tick at which modem_rx next runs (the
+        first whose time reaches the task's due time, a thousandth of a tick given to float
+        error): the emulator marks its deliveries for this robot only from then on."""
+        ahead = (self.modem_rx_task.next_due - self.clock.t) / self.clock.dt
+        read_tick = self.clock.tick + max(math.ceil(ahead - 1e-3), 0)
+        self.mesh.ack(self.clock.tick, self.can.sent, read_tick)
 
     def _phase_offset(self) -> float:
         """Sim seconds into a tick this robot's loops run: its phase when paced, none in

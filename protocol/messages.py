@@ -98,12 +98,15 @@ class Readings(_Msg):
 class ClockAck(_Msg):
     """An agent finished ``tick``; it has sent ``can_frames`` CAN frames and
     ``modem_frames`` acoustic frames in all, so the sim and the acoustic emulator can wait
-    for those to arrive too (they travel on other links) before going on."""
+    for those to arrive too (they travel on other links) before going on.
+    ``modem_read_tick`` is the next tick at which it reads its modem: the emulator marks
+    "delivered through here" for it only from then (0: on every tick)."""
 
     id: int
     tick: int
     can_frames: int = 0
     modem_frames: int = 0
+    modem_read_tick: int = 0
 
 
 # The acoustic link: what a modem is handed and what it hands back.

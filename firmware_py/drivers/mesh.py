@@ -67,8 +67,12 @@ class Mesh:
         self._tx.put(T.ACOUSTIC_TX.encode(m.AcousticTx(t, self.id, frame)))
         self.modem_frames += 1
 
-    def ack(self, tick: int, can_frames: int) -> None:
-        self._ack.put(T.CLOCK_ACK.encode(m.ClockAck(self.id, tick, can_frames, self.modem_frames)))
+    def ack(self, tick: int, can_frames: int, modem_read_tick: int = 0) -> None:
+        self._ack.put(
+            T.CLOCK_ACK.encode(
+                m.ClockAck(self.id, tick, can_frames, self.modem_frames, modem_read_tick)
+            )
+        )
 
     def publish_status(self, status: m.AgentStatus) -> None:
         self._status.put(T.AGENT_STATUS.encode(status))

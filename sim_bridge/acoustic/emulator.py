@@ -17,8 +17,11 @@ step has acknowledged tick k-1 and every frame so counted has come; it then puts
 water only the frames stamped before tick k (those of tick k may or may not have come
 yet: they wait for tick k+1), in order of time and robot. An agent that missed a wait
 (dropped from the lockstep, or gone) is out of step until it acknowledges again. After a
-tick it sends each robot an empty frame stamped with the tick's time, which says
-"everything due by now has been delivered", so the agent knows when it may read.
+tick it sends a robot an empty frame stamped with the tick's time, which says
+"everything due by now has been delivered", so the agent knows when it may read: on the
+first tick, then only on ticks from the one its last ack names as its next read (its
+modem task runs one tick in ten at the sim's default 50 Hz), which spares nine in ten of
+these puts here and of their takes in the agents.
 """
 
 from __future__ import annotations
@@ -44,6 +47,8 @@ from sim_bridge.acoustic.faults import from_fault
 # more than any brain sends. Acks may come before the tick they answer reaches us.
 MAX_MODEM_FRAMES_PER_TICK = 16
 ACK_LEAD_TICKS = 64
+# An agent reads its modem at 5 Hz: a next read further off than this is no agent's
+MODEM_READ_LEAD_TICKS = 1024
 
 log = logging.getLogger("asr.acoustic")
 
@@ -64,6 +69,9 @@ class AcousticEmulator:
         # what each agent says it has sent to its modem, judged before it is waited for
         self.acks = AckCheck(MAX_MODEM_FRAMES_PER_TICK, lead=ACK_LEAD_TICKS)
         self.acked_tick = dict.fromkeys(self.ids, -2)  # the last tick each agent finished
+        self.read_tick = dict.fromkeys(self.ids, 0)  # each agent's next modem read
+        # an agent waits at its reads only once it has had a mark: each gets one at once
+        self._unmarked = set(self.ids)
         self.counters: Counter[str] = Counter()
         self._last_t = 0.0
         self.clock = TickClock()
@@ -106,6 +114,12 @@ class AcousticEmulator:
         ):
             raise T.MessageError(T.CLOCK_ACK.name, "refused")  # counted by subscribe
         self.acked_tick[msg.id] = max(self.acked_tick[msg.id], msg.tick)
+        if msg.modem_read_tick > msg.tick + MODEM_READ_LEAD_TICKS:
+            # believed, it would silence this robot's marks: it would wait at every read
+            self.counters["modem_read_tick_refused"] += 1
+            self.read_tick[msg.id] = 0
+        else:
+            self.read_tick[msg.id] = msg.modem_read_tick
 
     # ---------------------------------------------------------------- one step
     def advance(self, t: float, lockstep: bool, tick: int = 0) -> None:
@@ -143,7 +157,9 @@ class AcousticEmulator:
             self._deliver(d)
         if lockstep:
             for i in self.ids:
-                self._rx[i].put(T.ACOUSTIC_RX.encode(m.AcousticRx(self.t, i, b"")))
+                if tick >= self.read_tick[i] or i in self._unmarked:
+                    self._rx[i].put(T.ACOUSTIC_RX.encode(m.AcousticRx(self.t, i, b"")))
+                    self._unmarked.discard(i)
 
     def _deliver(self, d: Delivery) -> None:
         self._rx[d.dst].put(T.ACOUSTIC_RX.encode(m.AcousticRx(d.t, d.dst, d.frame, d.snr_db)))

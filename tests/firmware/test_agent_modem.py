@@ -6,6 +6,7 @@ acoustic emulator."""
 from __future__ import annotations
 
 import threading
+import time
 
 import can
 import pytest
@@ -15,6 +16,7 @@ from helpers import SCENARIOS
 from firmware_py.agent import Agent
 from firmware_py.config import from_scenario
 from protocol import messages as m
+from protocol import topics as T
 from protocol.acoustic import FrameKeys, Stage, Status, StatusFlag, encode
 from protocol.mission_key import default_key
 from protocol.scenario import load_scenario
@@ -94,3 +96,30 @@ def test_in_lockstep_modem_rx_waits_for_the_emulator_to_deliver_through_the_tick
     agent._modem_rx(1.0)
     timer.join()
     assert agent.inbox == [good]
+
+
+def test_a_lockstep_ack_names_the_tick_at_which_modem_rx_next_runs(make_agent):
+    agent = make_agent()
+    acks: list[m.ClockAck] = []
+    sub = T.CLOCK_ACK.subscribe(agent.mesh.session, acks.append, robot_id=1)
+    dt, ran = 0.02, []
+    for tick in (0, 3, 9, 10, 11):
+        agent.clock.on_tick(m.Clock(tick, tick * dt, dt, "lockstep", 1.0), time.monotonic())
+        if tick == 0:
+            agent.scheduler.start(0.0, 0.0, dt)
+        before = agent.modem_rx_task.runs
+        agent.scheduler.run_due(agent.clock.t)
+        ran += [tick] * (agent.modem_rx_task.runs - before)
+        agent._ack()
+    deadline = time.monotonic() + 5.0
+    while len(acks) < 5 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    sub.undeclare()
+    assert ran == [0, 10]  # 5 Hz on 50 Hz ticks
+    assert [(a.tick, a.modem_read_tick) for a in acks] == [
+        (0, 10),
+        (3, 10),
+        (9, 10),
+        (10, 20),
+        (11, 20),
+    ]

@@ -78,8 +78,11 @@ GOLDEN = [
     ),
     CLOCK,
     # 300 as uint 16 (0xcd), 70000 as uint 32 (0xce)
-    (m.ClockAck(3, 300, 70000, 5), b"\x94\x03\xcd\x01\x2c\xce\x00\x01\x11\x70\x05"),
-    (m.ClockAck(3, 7), b"\x94\x03\x07\x00\x00"),  # defaults are sent too
+    (
+        m.ClockAck(3, 300, 70000, 5, 310),
+        b"\x95\x03\xcd\x01\x2c\xce\x00\x01\x11\x70\x05\xcd\x01\x36",
+    ),
+    (m.ClockAck(3, 7), b"\x95\x03\x07\x00\x00\x00"),  # defaults are sent too
     (
         m.AcousticTx(1.5, 3, b"\x01\x02", 2, 30.0),
         b"\x95" + f(1.5) + b"\x03" + b"\xc4\x02\x01\x02" + b"\x02" + f(30.0),  # bin 8: 0xc4
@@ -161,6 +164,8 @@ def test_decode_reads_the_documented_bytes(msg, data):
 def test_fields_evolve_at_the_end():
     # an older writer's shorter array takes the defaults; a newer one's extra field is skipped
     assert T.CLOCK_ACK.decode(b"\x92\x03\x07") == m.ClockAck(3, 7)
+    # an agent from before modem_read_tick: the emulator marks it on every tick
+    assert T.CLOCK_ACK.decode(b"\x94\x03\x07\x01\x02") == m.ClockAck(3, 7, 1, 2, 0)
     old_clock = b"\x95\x07" + floats(0.14, 0.02) + b"\xa8lockstep" + f(1.0)  # before the epoch
     assert T.CLOCK.decode(old_clock) == m.Clock(7, 0.14, 0.02, "lockstep", 1.0, 0)
     newer = b"\x97" + CLOCK[1] + b"\xc0" + DEPTH[1] + b"\xc0" * 2 + b"\x90" + b"\xa3new"
