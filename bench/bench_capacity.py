@@ -180,16 +180,27 @@ def _print(rows: list[Row], seconds: float) -> None:
 
 
 def _answer(rows: list[Row]) -> str:
-    first = next((k for k, r in enumerate(rows) if not r.holds), len(rows))
+    """What the rows say, per N in the order tried: an N run more than once holds only if
+    every run of it held (a mixed N is said as such)."""
+    runs: dict[int, list[bool]] = {}
+    for r in rows:
+        runs.setdefault(r.n, []).append(r.holds)
+    ns = list(runs)
+    first = next((k for k, n in enumerate(ns) if not all(runs[n])), len(ns))
     if first == 0:
-        answer = f"fewer than {rows[0].n} robots"
-    elif first == len(rows):
-        answer = f"at least {rows[-1].n} robots (the most tried)"
+        answer = f"fewer than {ns[0]} robots"
+    elif first == len(ns):
+        answer = f"at least {ns[-1]} robots (the most tried)"
     else:
-        answer = f"{rows[first - 1].n} robots, not {rows[first].n}"
-    later = [r.n for r in rows[first:] if r.holds]
+        answer = f"{ns[first - 1]} robots, not {ns[first]}"
+    later = [n for n in ns[first + 1 :] if all(runs[n])]
     if later:
         answer += f" (though N = {', '.join(map(str, later))} held)"
+    mixed = [
+        f"N = {n} held in {sum(v)} of {len(v)} runs" for n, v in runs.items() if 0 < sum(v) < len(v)
+    ]
+    if mixed:
+        answer += f"; {', '.join(mixed)}"
     return answer
 
 
