@@ -87,20 +87,23 @@ class EscEmulator:
         self.water_temperature_c = water_temperature_c
         self._homed_at = now + HOMING_S
         self.homed = False
-        # Outputs, for the physics.
+        # Outputs, for the physics; the state behind them is kept in plain floats, as is
+        # the rest: numpy's per-call overhead on four numbers was most of the ESCs' cost
         self.thrust_n = np.zeros(NUM_THRUSTERS)
         self.yaw_rad = np.zeros(NUM_THRUSTERS)
         self.pitch_rad = np.zeros(NUM_THRUSTERS)
+        self._thrust = [0.0] * NUM_THRUSTERS
         # Last fresh set-point of each jet (thrust and angles already limited; 0 if disabled).
-        self._cmd_thrust = np.zeros(NUM_THRUSTERS)
-        self._cmd_yaw = np.zeros(NUM_THRUSTERS)
-        self._cmd_pitch = np.zeros(NUM_THRUSTERS)
+        self._cmd_thrust = [0.0] * NUM_THRUSTERS
+        self._cmd_yaw = [0.0] * NUM_THRUSTERS
+        self._cmd_pitch = [0.0] * NUM_THRUSTERS
         self._enabled = [False] * NUM_THRUSTERS
         self._counter: list[int | None] = [None] * NUM_THRUSTERS
         self._last_fresh: list[float | None] = [None] * NUM_THRUSTERS
         self._timed_out = [False] * NUM_THRUSTERS
         self.fault = [EscFault(0)] * NUM_THRUSTERS
         self.temperature_c = np.full(NUM_THRUSTERS, water_temperature_c)
+        self._temperature = [water_temperature_c] * NUM_THRUSTERS
         # Counters.
         self.frames = 0
         self.fresh = 0
@@ -136,8 +139,9 @@ class EscEmulator:
         self.fresh += 1
         self._counter[j] = sp.counter
         self._last_fresh[j] = t
-        self._timed_out[j] = False
-        self.fault[j] &= ~EscFault.COMMAND_TIMEOUT
+        if self._timed_out[j]:  # the only way the fault bit is set (flag arithmetic is slow)
+            self._timed_out[j] = False
+            self.fault[j] &= ~EscFault.COMMAND_TIMEOUT
         self._enabled[j] = sp.enable
         on = 1.0 if sp.enable else 0.0
         self._cmd_thrust[j] = on * min(sp.thrust_n, m.thrust_max_n)
@@ -159,8 +163,9 @@ class EscEmulator:
         end = t + dt
         self.homed = self.homed or end + _EPS >= self._homed_at
         tau = self.model.motor_time_constant_s
+        thrust = self._thrust
         for j, last in enumerate(self._last_fresh):
-            x = float(self.thrust_n[j])
+            x = thrust[j]
             target = self._cmd_thrust[j] if self.armed(j) else 0.0
             waiting = last is not None and not self._timed_out[j]
             deadline = last + SETPOINT_TIMEOUT_S if waiting else math.inf
@@ -171,24 +176,25 @@ class EscEmulator:
                 self._timed_out[j] = True
                 self.fault[j] |= EscFault.COMMAND_TIMEOUT
                 self.timeouts += 1
-            self.thrust_n[j] = _lag(x, target, rest, tau)
-        live = np.array([self.armed(j) for j in range(NUM_THRUSTERS)], dtype=float)
-        self.yaw_rad = live * self._cmd_yaw
-        self.pitch_rad = live * self._cmd_pitch
-        target_c = (
-            self.water_temperature_c
-            + TEMP_RISE_AT_MAX_C * (self._current_a() / (IDLE_CURRENT_A + CURRENT_AT_MAX_A)) ** 2
-        )
-        self.temperature_c += (target_c - self.temperature_c) * (
-            1.0 - math.exp(-dt / THERMAL_TIME_CONSTANT_S)
-        )
+            thrust[j] = _lag(x, target, rest, tau)
+        live = [self.armed(j) for j in range(NUM_THRUSTERS)]
+        self.thrust_n[:] = thrust
+        self.yaw_rad[:] = [y if on else 0.0 for on, y in zip(live, self._cmd_yaw, strict=True)]
+        self.pitch_rad[:] = [p if on else 0.0 for on, p in zip(live, self._cmd_pitch, strict=True)]
+        heat = 1.0 - math.exp(-dt / THERMAL_TIME_CONSTANT_S)
+        temperature = self._temperature
+        for j, current in enumerate(self._current_a()):
+            rise = TEMP_RISE_AT_MAX_C * (current / (IDLE_CURRENT_A + CURRENT_AT_MAX_A)) ** 2
+            temperature[j] += (self.water_temperature_c + rise - temperature[j]) * heat
+        self.temperature_c[:] = temperature
 
     # ------------------------------------------------------------------ telemetry
-    def _load(self) -> np.ndarray:
-        return np.clip(self.thrust_n / self.model.thrust_max_n, 0.0, 1.0)
+    def _load(self) -> list[float]:
+        top = self.model.thrust_max_n
+        return [min(max(x / top, 0.0), 1.0) for x in self._thrust]
 
-    def _current_a(self) -> np.ndarray:
-        return IDLE_CURRENT_A + CURRENT_AT_MAX_A * self._load() ** 1.5
+    def _current_a(self) -> list[float]:
+        return [IDLE_CURRENT_A + CURRENT_AT_MAX_A * load**1.5 for load in self._load()]
 
     def channel_state(self, j: int) -> EscState:
         """The state of jet ``j``, as its EscStatus reports it."""
@@ -206,20 +212,19 @@ class EscEmulator:
         """The frames to send at sim time ``t``: EscStatus per jet at 20 Hz, EscHeartbeat 1 Hz."""
         out: list[can.Message] = []
         if self._status.due(t):
-            rpm = RPM_AT_MAX * np.sqrt(self._load())
             current = self._current_a()
-            for j in range(NUM_THRUSTERS):
+            for j, load in enumerate(self._load()):
                 status = EscStatus(
                     thruster=j,
-                    rpm=round(float(rpm[j])),
-                    current_a=float(current[j]),
-                    temperature_c=float(self.temperature_c[j]),
+                    rpm=round(RPM_AT_MAX * math.sqrt(load)),
+                    current_a=current[j],
+                    temperature_c=self._temperature[j],
                     fault=self.fault[j],
                     state=self.channel_state(j),
                 )
                 out.append(encode(status))
         if self._heartbeat.due(t):
-            volts = BATTERY_V - BATTERY_RESISTANCE_OHM * float(self._current_a().sum())
+            volts = BATTERY_V - BATTERY_RESISTANCE_OHM * sum(self._current_a())
             out.append(encode(EscHeartbeat(self._heartbeat_counter, self.state(), volts)))
             self._heartbeat_counter = (self._heartbeat_counter + 1) % 256
         return out
