@@ -67,7 +67,7 @@ class Mesh:
         self._tx.put(T.ACOUSTIC_TX.encode(m.AcousticTx(t, self.id, frame)))
         self.modem_frames += 1
 
-    def ack(self, tick: int, can_frames: int, modem_read_tick: int = 0) -> None:
+    def ack(self, tick: int, can_frames: int, modem_read_tick: int) -> None:
         self._ack.put(
             T.CLOCK_ACK.encode(
                 m.ClockAck(self.id, tick, can_frames, self.modem_frames, modem_read_tick)

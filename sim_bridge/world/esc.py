@@ -87,12 +87,11 @@ class EscEmulator:
         self.water_temperature_c = water_temperature_c
         self._homed_at = now + HOMING_S
         self.homed = False
-        # Outputs, for the physics; the state behind them is kept in plain floats, as is
-        # the rest: numpy's per-call overhead on four numbers was most of the ESCs' cost
-        self.thrust_n = np.zeros(NUM_THRUSTERS)
-        self.yaw_rad = np.zeros(NUM_THRUSTERS)
-        self.pitch_rad = np.zeros(NUM_THRUSTERS)
+        # Outputs (read as arrays, for the physics), in plain floats as is the rest of the
+        # state: numpy's per-call overhead on four numbers was most of the ESCs' cost
         self._thrust = [0.0] * NUM_THRUSTERS
+        self._yaw = [0.0] * NUM_THRUSTERS
+        self._pitch = [0.0] * NUM_THRUSTERS
         # Last fresh set-point of each jet (thrust and angles already limited; 0 if disabled).
         self._cmd_thrust = [0.0] * NUM_THRUSTERS
         self._cmd_yaw = [0.0] * NUM_THRUSTERS
@@ -102,7 +101,6 @@ class EscEmulator:
         self._last_fresh: list[float | None] = [None] * NUM_THRUSTERS
         self._timed_out = [False] * NUM_THRUSTERS
         self.fault = [EscFault(0)] * NUM_THRUSTERS
-        self.temperature_c = np.full(NUM_THRUSTERS, water_temperature_c)
         self._temperature = [water_temperature_c] * NUM_THRUSTERS
         # Counters.
         self.frames = 0
@@ -178,15 +176,33 @@ class EscEmulator:
                 self.timeouts += 1
             thrust[j] = _lag(x, target, rest, tau)
         live = [self.armed(j) for j in range(NUM_THRUSTERS)]
-        self.thrust_n[:] = thrust
-        self.yaw_rad[:] = [y if on else 0.0 for on, y in zip(live, self._cmd_yaw, strict=True)]
-        self.pitch_rad[:] = [p if on else 0.0 for on, p in zip(live, self._cmd_pitch, strict=True)]
+        self._yaw = [y if on else 0.0 for on, y in zip(live, self._cmd_yaw, strict=True)]
+        self._pitch = [p if on else 0.0 for on, p in zip(live, self._cmd_pitch, strict=True)]
         heat = 1.0 - math.exp(-dt / THERMAL_TIME_CONSTANT_S)
         temperature = self._temperature
         for j, current in enumerate(self._current_a()):
             rise = TEMP_RISE_AT_MAX_C * (current / (IDLE_CURRENT_A + CURRENT_AT_MAX_A)) ** 2
             temperature[j] += (self.water_temperature_c + rise - temperature[j]) * heat
-        self.temperature_c[:] = temperature
+
+    @property
+    def thrust_n(self) -> np.ndarray:
+        """Each jet's thrust (N), as the pump makes it."""
+        return np.array(self._thrust)
+
+    @property
+    def yaw_rad(self) -> np.ndarray:
+        """Each nozzle's yaw set-point (rad; 0 for a jet not armed)."""
+        return np.array(self._yaw)
+
+    @property
+    def pitch_rad(self) -> np.ndarray:
+        """Each nozzle's pitch set-point (rad; 0 for a jet not armed)."""
+        return np.array(self._pitch)
+
+    @property
+    def temperature_c(self) -> np.ndarray:
+        """Each jet's motor temperature (C), as its EscStatus reports it."""
+        return np.array(self._temperature)
 
     # ------------------------------------------------------------------ telemetry
     def _load(self) -> list[float]:
