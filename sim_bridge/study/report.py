@@ -59,6 +59,7 @@ def method_block(runs: list[RunResult]) -> dict[str, object]:
             "p90": round(float(np.percentile(times, 90)), 1),
             "ci95": [round(x, 1) for x in stats.bootstrap_median_ci(times)],
         },
+        "time_to_all_in_range_s": {"median": _median([all_in_range(r) for r in runs], 1)},
         "capture_iterations": {"median": _median([r.capture_iterations for r in runs], 1)},
         "path_length_m": {"median": _median([r.path_length_m for r in runs], 1)},
         "bytes_sent_per_robot": {"median": _median([r.bytes_sent_per_robot for r in runs], 1)},
@@ -253,6 +254,14 @@ def _versus(p: Mapping[str, object] | None) -> str:
         return "–"
     mark = "*" if p["significant"] else ""
     return f"{p['ratio']:.2f}× (p {p['p_value']:.2g}){mark}"
+
+
+def all_in_range(r: RunResult) -> float:
+    """When the last target came within a robot's notice radius; max_time_s (the failed
+    run's time to lock all) if one never did."""
+    if None in r.in_range_at_s:
+        return r.time_to_all_locked_s
+    return max(t for t in r.in_range_at_s if t is not None)
 
 
 def _times(runs: list[RunResult]) -> dict[int, float]:

@@ -47,6 +47,9 @@ class RunResult:
     success: bool
     time_to_all_locked_s: float
     locked_at_s: list[float | None]
+    # when each target first came within the notice radius of a robot (truth): what the
+    # search took, before the noticing, the auction and the capture
+    in_range_at_s: list[float | None]
     capture_iterations: int
     evaluations: int
     path_length_m: float
@@ -106,6 +109,8 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
     sonar_max = sc.sensors.sonar.max_range_m
     lock_r = radius_for(sc.signal.lock, sc.signal) + 0.5
     locked_at: list[float | None] = [None] * len(sc.targets)
+    in_range_at: list[float | None] = [None] * len(sc.targets)
+    notice_r = radius_for(sc.signal.notice, sc.signal)
     efficiency: list[float] = []
     false_locks = 0
     began: dict[int, tuple[float, Vec]] = {}  # robot -> (path so far, position) at alliance start
@@ -147,6 +152,10 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
                         locked_at[k] = t
                         if i in began:
                             efficiency.append(_efficiency(swarm, i, k, *began[i]))
+        if None in in_range_at:
+            near = np.linalg.norm(swarm.p[:, None] - swarm.targets[None], axis=2).min(axis=0)
+            for k in np.flatnonzero(near <= notice_r):
+                in_range_at[k] = t if in_range_at[k] is None else in_range_at[k]
         if opts.trace_every_s and t >= next_trace:
             trace.append(swarm.p.tolist())
             next_trace = t + opts.trace_every_s
@@ -165,6 +174,7 @@ def run_one(sc: Scenario, method: str, seed: int, opts: RunOptions | None = None
         if success
         else sc.limits.max_time_s,
         locked_at_s=locked_at,
+        in_range_at_s=in_range_at,
         capture_iterations=sum(rounds.values()),
         evaluations=len(_events(brains, EventKind.SEARCH, EventKind.ITERATION)),
         path_length_m=float(swarm.path_m.sum()),

@@ -15,6 +15,7 @@ def run(method: str, seed: int, t: float, **kw) -> RunResult:
     fields = {
         "success": t < LIMIT,
         "locked_at_s": [t if t < LIMIT else None],
+        "in_range_at_s": [t / 2],
         "capture_iterations": 10,
         "evaluations": 40,
         "path_length_m": 500.0,
@@ -76,6 +77,9 @@ def test_block_keeps_every_key_and_adds_the_new_ones():
     assert b["give_ups"] == {"total": 4}
     assert b["false_locks"] == {"total": 1}
     assert b["capture_efficiency"] == {"median": 0.7}  # over the two runs that have one
+    assert b["time_to_all_in_range_s"] == {"median": 100.0}  # each run's t / 2
+    never = report.method_block([run("iabc", 0, LIMIT, in_range_at_s=[None])])
+    assert never["time_to_all_in_range_s"] == {"median": LIMIT}  # never in range: the limit
     detail = b["runs_detail"]
     assert [d["seed"] for d in detail] == [0, 1, 2]
     assert detail[2] == {  # every figure of the run, none of its traces
@@ -83,6 +87,7 @@ def test_block_keeps_every_key_and_adds_the_new_ones():
         "success": False,
         "time_to_all_locked_s": LIMIT,
         "locked_at_s": [None],
+        "in_range_at_s": [LIMIT / 2],
         "capture_iterations": 10,
         "evaluations": 40,
         "path_length_m": 500.0,
