@@ -12,6 +12,7 @@ BLOCK_KEYS = {
     "runs",
     "success_rate",
     "time_to_all_locked_s",
+    "time_to_all_in_range_s",
     "capture_iterations",
     "path_length_m",
     "bytes_sent_per_robot",
@@ -66,6 +67,7 @@ def test_results_json_has_every_key_with_sane_values(out):
         assert b["success_rate"] == 1.0  # both methods lock both paper targets on these seeds
         t = b["time_to_all_locked_s"]
         assert 0.0 < t["median"] <= t["p90"] <= 3600.0
+        assert 0.0 <= b["time_to_all_in_range_s"]["median"] <= t["median"]  # found, then locked
         for key in ("capture_iterations", "path_length_m", "bytes_sent_per_robot", "evaluations"):
             assert b[key]["median"] > 0, key
         c = b["collisions"]
