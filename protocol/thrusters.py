@@ -10,18 +10,19 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 import can
 import cantools
 from cantools.database.can import Message as DbcMessage
 from cantools.database.can import Signal
 
-from protocol.can_codec import Packer
+from protocol.can_codec import OutOfRange, Packer
 
 DBC_PATH = Path(__file__).with_name("thrusters.dbc")
 NUM_THRUSTERS = 4
@@ -163,27 +164,31 @@ _TX, _RX = _build()
 @dataclass(frozen=True)
 class _Layout:
     """What one message's frames need, looked up once: its record fields in the table's
-    order, their signals, converters (from the type hints: float, int, bool, or the
-    enum/flag class itself) and the packer."""
+    order (the record's own order, after ``thruster``), their signals, the packer (which
+    converts by the type hints: float, int, bool, or the enum/flag class itself) and how a
+    record is made of the values read."""
 
     fields: tuple[str, ...]
     signals: tuple[Signal, ...]
-    convert: tuple[Callable[[Any], Any], ...]
     packer: Packer
+    make: Callable[..., Record]
 
 
-def _layout(cls: type, msg: DbcMessage) -> _Layout:
+def _layout(cls: type, msg: DbcMessage, thruster: int | None) -> _Layout:
     fields, names = zip(*_TABLE[cls][1].items(), strict=True)
+    own = tuple(f.name for f in dataclasses.fields(cls) if f.name != "thruster")
+    if own != fields:  # records are made positionally from the values in table order
+        raise TypeError(f"{cls.__name__}: table order {fields} is not the record's {own}")
     hints = typing.get_type_hints(cls)
     return _Layout(
         fields,
         tuple(msg.get_signal_by_name(n) for n in names),
-        tuple(hints[f] for f in fields),
-        Packer(msg, names),
+        Packer(msg, names, [hints[f] for f in fields]),
+        cls if thruster is None else functools.partial(cls, thruster),
     )
 
 
-_LAYOUT: dict[_Key, _Layout] = {key: _layout(key[0], msg) for key, msg in _TX.items()}
+_LAYOUT: dict[_Key, _Layout] = {key: _layout(key[0], msg, key[1]) for key, msg in _TX.items()}
 
 SETPOINT_IDS: tuple[int, ...] = tuple(
     _TX[ThrusterSetpoint, i].frame_id for i in range(NUM_THRUSTERS)
@@ -209,14 +214,14 @@ def encode(record: Record) -> can.Message:
     if msg is None:
         raise ValueError(f"thruster must be 0..{NUM_THRUSTERS - 1}, got {thruster!r}")
     layout = _LAYOUT[cls, thruster]
-    values = [getattr(record, field) for field in layout.fields]
-    if (bad := layout.packer.invalid(values)) >= 0:
-        signal, value = layout.signals[bad], values[bad]
+    try:
+        data = layout.packer.write([getattr(record, field) for field in layout.fields])
+    except OutOfRange as bad:
+        signal = layout.signals[bad.index]
         raise ValueError(
-            f"{msg.name}.{signal.name} = {value!r} is outside "
+            f"{msg.name}.{signal.name} = {bad.value!r} is outside "
             f"[{signal.minimum}, {signal.maximum}] {signal.unit or ''}".rstrip()
-        )
-    data = layout.packer.pack(values)
+        ) from None
     return can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False)
 
 
@@ -231,15 +236,13 @@ def decode(msg: can.Message) -> Record:
     key = _RX.get(msg.arbitration_id)
     if key is None:
         raise CanFrameError("unknown_id", f"id 0x{msg.arbitration_id:03X}")
-    cls, thruster = key
     dbc = _TX[key]
     if len(msg.data) != dbc.length:
         raise CanFrameError("length", f"{dbc.name} is {dbc.length} bytes, got {len(msg.data)}")
     layout = _LAYOUT[key]
-    values = layout.packer.unpack(bytes(msg.data))
-    if (bad := layout.packer.invalid(values)) >= 0:
-        raise CanFrameError("range", f"{dbc.name}.{layout.signals[bad].name} = {values[bad]}")
-    fields: dict[str, Any] = {} if thruster is None else {"thruster": thruster}
-    for field, convert, value in zip(layout.fields, layout.convert, values, strict=True):
-        fields[field] = convert(value)
-    return cls(**fields)
+    try:
+        values = layout.packer.read(msg.data)
+    except OutOfRange as bad:
+        raise CanFrameError("range", f"{dbc.name}.{layout.signals[bad.index].name} = "
+                            f"{bad.value}") from None  # fmt: skip
+    return layout.make(*values)
