@@ -239,11 +239,12 @@ class ZenohBus(can.BusABC):
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         with self._cond:
-            if not self._cond.wait_for(lambda: self._rx or self._closed, timeout):
-                return None, False
+            # a poll (timeout 0, the sim's every tick) skips the wait and its predicate
+            if not (self._rx or self._closed) and timeout != 0.0:
+                self._cond.wait_for(lambda: self._rx or self._closed, timeout)
             if self._closed:
                 raise can.CanOperationError("asr_zenoh: bus is shut down")
-            return self._rx.popleft(), False
+            return (self._rx.popleft() if self._rx else None), False
 
     def shutdown(self) -> None:
         """Undeclare this Bus's publisher and subscriber; close the session if it opened it."""
