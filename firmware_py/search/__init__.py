@@ -88,31 +88,47 @@ METHODS: dict[str, Method] = {
 }
 # A method name may end in one of these: the pre-screen switched on or off for it.
 VARIANTS = {"+prescreen": True, "+noprescreen": False}
+# ... and then in this: the same method with its modem off, nothing sent and nothing heard
+# (what its own frames buy it; ``solo`` is ``iabc+solo``).
+MODEM_OFF = "+solo"
 
 
 def parse_method(name: str) -> tuple[str, bool | None]:
-    """(method, pre-screen switch or None) of a name such as ``abc+prescreen``; ValueError
-    naming the known methods when it is none of them."""
-    for suffix, on in VARIANTS.items():
-        if name.endswith(suffix) and name[: -len(suffix)] in METHODS:
-            return name[: -len(suffix)], on
-    if name in METHODS:
-        return name, None
+    """(method, pre-screen switch or None) of a name such as ``abc+prescreen`` or
+    ``lawnmower+solo``; ValueError naming the known methods when it is none of them."""
+    bare = name.removesuffix(MODEM_OFF)
+    base, on = bare, None
+    for suffix, switch in VARIANTS.items():
+        if bare.endswith(suffix):
+            base, on = bare[: -len(suffix)], switch
+    # a method whose modem is already off takes no MODEM_OFF: "solo+solo" is a typo
+    if base in METHODS and (bare == name or METHODS[base].modem):
+        return base, on
     known = ", ".join(METHODS)
-    raise ValueError(f"unknown method {name!r}; one of {known}, each optionally +prescreen")
+    raise ValueError(
+        f"unknown method {name!r}; one of {known}, each optionally +prescreen or "
+        f"+noprescreen, then {MODEM_OFF}"
+    )
+
+
+def modem_on(name: str) -> bool:
+    """Does a method of this name (``parse_method``'s) send and hear frames?"""
+    return METHODS[parse_method(name)[0]].modem and not name.endswith(MODEM_OFF)
 
 
 def make_brain(method: str, config: BrainConfig) -> Brain:
-    """One robot's brain for a method of METHODS (optionally with a VARIANTS suffix)."""
+    """One robot's brain for a method of METHODS (optionally with a VARIANTS suffix, then
+    MODEM_OFF)."""
     base, prescreen = parse_method(method)
     m = METHODS[base]
     if prescreen is not None:
         config = replace(config, params=msgspec.structs.replace(config.params, prescreen=prescreen))
-    return Brain(config, m.cruise, m.capture, modem=m.modem)
+    return Brain(config, m.cruise, m.capture, modem=modem_on(method))
 
 
 __all__ = [
     "METHODS",
+    "MODEM_OFF",
     "VARIANTS",
     "Brain",
     "BrainConfig",
@@ -125,5 +141,6 @@ __all__ = [
     "SignalModel",
     "TargetFlag",
     "make_brain",
+    "modem_on",
     "parse_method",
 ]

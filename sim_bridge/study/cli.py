@@ -25,7 +25,7 @@ import msgspec
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from firmware_py.search import METHODS, VARIANTS, parse_method
+from firmware_py.search import METHODS, MODEM_OFF, VARIANTS, parse_method
 from protocol.errors import InputError
 from protocol.scenario import Scenario, SearchParams, load_scenario
 from protocol.scenario.checks import check
@@ -74,7 +74,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--methods",
         required=True,
         metavar="LIST",
-        help=f"comma-separated, of {names}; each may end in {' or '.join(VARIANTS)}",
+        help=f"comma-separated, of {names}; each may end in {' or '.join(VARIANTS)}, "
+        f"then in {MODEM_OFF} (its modem off)",
     )
     a("--runs", required=True, metavar="N", help="runs per method (>= 1)")
     a("--out", required=True, metavar="DIR", type=Path, help="output directory (created)")
@@ -255,6 +256,9 @@ def _read_tuned(path: Path, methods: list[str], sc: Scenario) -> dict[str, dict]
         tuned = tuning.read_tuned(path)
     except (OSError, ValueError) as exc:
         raise InputError(f"--tuned {path}: {exc}") from None
+    for m in methods:  # a method with its modem off runs on the method's own parameters
+        if m.endswith(MODEM_OFF) and m not in tuned and m.removesuffix(MODEM_OFF) in tuned:
+            tuned[m] = tuned[m.removesuffix(MODEM_OFF)]
     missing = [m for m in methods if m not in tuned]
     if missing:
         raise InputError(f"--tuned {path}: no parameters for {', '.join(missing)}")

@@ -10,7 +10,7 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from firmware_py.search import VARIANTS
+from firmware_py.search import MODEM_OFF, VARIANTS
 from sim_bridge.study import stats
 from sim_bridge.study.run import RunResult
 
@@ -32,6 +32,8 @@ SHOWN = {True: " + pre-screen", False: " without pre-screen"}
 
 def display_name(method: str) -> str:
     """The name a table or figure shows for a method."""
+    if method.endswith(MODEM_OFF):
+        return display_name(method.removesuffix(MODEM_OFF)) + " (modem off)"
     for suffix, on in VARIANTS.items():
         if method.endswith(suffix):
             return display_name(method.removesuffix(suffix)) + SHOWN[on]
@@ -115,19 +117,23 @@ def paired(groups: Mapping[str, list[RunResult]], best: str | None = None) -> li
 def cooperation_gain(
     groups: Mapping[str, list[RunResult]], solo: str = "solo"
 ) -> dict[str, dict[str, object]]:
-    """Per method, solo's median time to lock all over the method's, seed by seed, with its
-    bootstrap interval (DESIGN.md §3); empty when solo did not run."""
-    if solo not in groups:
-        return {}
-    alone = _times(groups[solo])
+    """Per method, the median time to lock all of the same method with its modem off over
+    the method's, seed by seed, with its bootstrap interval (DESIGN.md §3). The modem-off
+    run is the method's own ``+solo`` where that ran, else ``solo`` (I-ABC's); methods
+    with neither, and the modem-off runs themselves, have none."""
     gains = {}
     for m, runs in groups.items():
-        if m == solo:
+        if m == solo or m.endswith(MODEM_OFF):
             continue
+        against = m + MODEM_OFF if m + MODEM_OFF in groups else solo
+        if against not in groups:
+            continue
+        alone = _times(groups[against])
         ci = stats.ratio_ci(_times(runs), alone)
         gains[m] = {
             "gain": round(stats.median_ratio(_times(runs), alone), 3),
             "ci95": [round(x, 3) for x in ci],
+            "against": against,
         }
     return gains
 

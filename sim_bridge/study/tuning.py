@@ -23,7 +23,7 @@ from typing import Any, Literal
 
 import msgspec
 
-from firmware_py.search import VARIANTS
+from firmware_py.search import MODEM_OFF, VARIANTS
 from protocol.errors import InputError
 from protocol.scenario import Scenario, SearchParams
 from sim_bridge.study.engine import Engine
@@ -67,7 +67,9 @@ SHARED: list[Dim] = _CAPTURE
 
 
 def space_for(method: str) -> list[Dim]:
-    """The dimensions tuned for ``method``, with its VARIANTS suffix, if any, applied."""
+    """The dimensions tuned for ``method``, with its VARIANTS suffix, if any, applied (the
+    modem off changes none: the same brain, the same knobs)."""
+    method = method.removesuffix(MODEM_OFF)
     name, prescreen = method, None
     for suffix, on in VARIANTS.items():
         if method.endswith(suffix):

@@ -259,6 +259,7 @@ def test_space_for_applies_the_prescreen_suffix():
     assert names("abc+prescreen") == [*names("abc"), "abc_candidates"]
     assert names("iabc+prescreen") == names("iabc")  # it has the draws already
     assert names("iabc+noprescreen") == [n for n in names("iabc") if n != "abc_candidates"]
+    assert names("abc+prescreen+solo") == names("abc+prescreen")  # the same knobs, modem off
     assert names("no-such-method") == [d[0] for d in SHARED]
     assert names("bayes") == ["abc_step_m", "alliance_size", "bid_reach_m"]
     assert "limit" in names("iabc") and "pso_inertia" in names("pso")

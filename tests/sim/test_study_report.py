@@ -155,10 +155,21 @@ def test_cooperation_gain_only_when_solo_ran():
     g = groups() | {"solo": runs("solo", [3 * t for t in BASE])}
     gains = report.cooperation_gain(g)
     assert set(gains) == {"pso", "iabc", "abc"}
-    assert gains["iabc"] == {"gain": 3.0, "ci95": [3.0, 3.0]}  # solo 3x slower on every seed
+    # solo 3x slower on every seed
+    assert gains["iabc"] == {"gain": 3.0, "ci95": [3.0, 3.0], "against": "solo"}
     assert gains["pso"]["gain"] == 1.5
     low, high = gains["abc"]["ci95"]
     assert low <= gains["abc"]["gain"] <= high
+
+
+def test_a_method_s_own_modem_off_runs_are_its_gain_s_reference():
+    g = groups() | {"pso+solo": runs("pso+solo", [4 * t for t in BASE])}
+    gains = report.cooperation_gain(g)
+    assert gains == {"pso": {"gain": 2.0, "ci95": [2.0, 2.0], "against": "pso+solo"}}
+    g |= {"solo": runs("solo", [3 * t for t in BASE])}
+    gains = report.cooperation_gain(g)
+    assert set(gains) == {"pso", "iabc", "abc"}  # none for the modem-off runs themselves
+    assert gains["pso"]["against"] == "pso+solo" and gains["iabc"]["against"] == "solo"
 
 
 def table(notes=()) -> str:
@@ -217,6 +228,7 @@ def test_display_names():
     assert report.display_name("abc+prescreen") == "ABC (Karaboga) + pre-screen"
     assert report.display_name("new") == "new"
     assert report.display_name("new+prescreen") == "new + pre-screen"
+    assert report.display_name("lawnmower+solo") == "Lawnmower + I-ABC (modem off)"
     assert report.display_name("iabc+noprescreen") == "I-ABC (ours) without pre-screen"
 
 

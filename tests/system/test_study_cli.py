@@ -165,6 +165,26 @@ def test_solo_beside_a_method_gives_its_cooperation_gain(tmp_path):
     assert doc["methods"]["solo"]["frames_offered"] == 0  # its modem is off
 
 
+def test_a_method_beside_its_modem_off_self_gains_against_it_on_the_same_parameters(tmp_path):
+    tuned = tmp_path / "tuned.json"
+    tuned.write_text(json.dumps({"methods": {"lawnmower": {"params": {"abc_step_m": 5.0}}}}))
+    both = ("lawnmower", "lawnmower+solo")
+    proc = quick(tmp_path / "o", "--methods", ",".join(both), "--tuned", str(tuned))
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert doc["params"]["lawnmower+solo"] == doc["params"]["lawnmower"]
+    assert doc["params"]["lawnmower"]["abc_step_m"] == 5.0
+    assert doc["methods"]["lawnmower+solo"]["frames_offered"] == 0
+    assert doc["methods"]["lawnmower"]["frames_offered"] > 0
+    gain = doc["cooperation_gain"]
+    assert list(gain) == ["lawnmower"] and gain["lawnmower"]["against"] == "lawnmower+solo"
+    t = {m: doc["methods"][m]["time_to_all_locked_s"]["median"] for m in both}
+    assert gain["lawnmower"]["gain"] == pytest.approx(
+        t["lawnmower+solo"] / t["lawnmower"], rel=1e-3
+    )
+    assert "Lawnmower + I-ABC (modem off)" in (tmp_path / "o" / "table.md").read_text()
+
+
 def test_a_family_places_each_run_anew_and_a_variant_takes_the_prescreen(tmp_path):
     proc = quick(tmp_path / "o", "--methods", "abc+prescreen", "--family", "wide-shallow")
     assert proc.returncode == 0, proc.stderr
