@@ -7,8 +7,10 @@ is stretched to cover the exchange it waits for, and never shortened:
 
 - bid window: the NOTICE's turn, then each bidder's turn, then a slot on the water;
 - award wait: the bid window, the leader's turn for the AWARD, and its slot;
-- STATUS: no more than one frame in ``STATUS_SHARE`` of the robot's budget, the rest
-  being the auction's and the capture's;
+- STATUS: no more often than one turn in ``STATUS_SHARE``. That is every turn: the
+  outbox ranks STATUS below every other frame, so it only takes turns nothing else wants,
+  and peers' positions are what the cruise's shared map is made of (one turn in three
+  gave micromodem-rate0 at 30% loss a cooperation gain of 0.98, every turn 1.11, 100 runs);
 - peer memory: a peer's reported position is remembered across two of its STATUS;
 - share age: a shared source (and the silence after which another alliance's target is
   forgotten) lasts at least four turns, the SHAREs between which may each wait one.
@@ -25,7 +27,7 @@ import numpy as np
 from protocol.modems import ModemPlan
 from protocol.scenario import SearchParams
 
-STATUS_SHARE = 3
+STATUS_SHARE = 1
 
 
 def paced(prm: SearchParams, plan: ModemPlan | None) -> SearchParams:

@@ -9,7 +9,7 @@ from brains import KEY, KEYS, Net, config
 
 from firmware_py.search import BrainInput, make_brain
 from firmware_py.search.outbox import Outbox, Rule
-from firmware_py.search.schedule import SlotPacer
+from firmware_py.search.schedule import STATUS_SHARE, SlotPacer
 from protocol import acoustic as ac
 from protocol.modems import MODEMS, ModemPlan
 
@@ -136,7 +136,9 @@ def test_a_paced_brain_sends_only_in_its_own_slot_one_frame_a_slot():
     slots = [int(t // RATE0.cycle_s) for t, _ in sent]
     assert len(slots) == len(set(slots))
     gaps = np.diff([t for t, _ in sent])
-    assert gaps.min() >= 3 * RATE0.frame_interval_s - RATE0.slot_s  # STATUS: one in three turns
+    turn = STATUS_SHARE * RATE0.frame_interval_s  # STATUS: one in STATUS_SHARE turns
+    assert gaps.min() >= turn - RATE0.slot_s
+    assert len(sent) >= 0.9 * 1200.0 / turn  # ... and no fewer: nothing else wants the turns
 
 
 def test_the_solo_brain_is_not_paced_as_it_sends_nothing():

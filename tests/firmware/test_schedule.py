@@ -28,8 +28,8 @@ def test_a_slow_modem_stretches_each_exchange_to_the_turns_it_waits_for():
     turn, slot = RATE0.frame_interval_s, RATE0.slot_s
     assert q.bid_window_s == pytest.approx(2 * turn + slot)
     assert q.award_wait_s == pytest.approx(q.bid_window_s + turn + slot)
-    assert q.status_period_s == pytest.approx(3 * turn)
-    assert q.peer_memory_s == pytest.approx(2 * q.status_period_s)
+    assert q.status_period_s == pytest.approx(max(prm.status_period_s, turn))  # every turn
+    assert q.peer_memory_s == pytest.approx(max(prm.peer_memory_s, 2 * q.status_period_s))
 
 
 def test_timings_are_never_shortened():
