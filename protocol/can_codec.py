@@ -57,7 +57,6 @@ class Packer:
         names: Sequence[str],
         convert: Sequence[Callable[[Any], Any]] | None = None,
     ) -> None:
-        self.length = msg.length
         signals = [msg.get_signal_by_name(n) for n in names]
         for s in signals:
             if (
