@@ -61,6 +61,11 @@ BATTERY_RESISTANCE_OHM = 0.05
 _EPS = 1e-9  # sim times are sums of ticks
 
 
+def _currents(loads: list[float]) -> list[float]:
+    """Each jet's current (A) at these loads (thrust over its maximum)."""
+    return [IDLE_CURRENT_A + CURRENT_AT_MAX_A * load**1.5 for load in loads]
+
+
 def _lag(x: float, target: float, h: float, tau: float) -> float:
     """First-order lag over ``h`` seconds, exact (so independent of the tick rate)."""
     return target + (x - target) * (math.exp(-h / tau) if tau > 0 else 0.0)
@@ -180,7 +185,7 @@ class EscEmulator:
         self._pitch = [p if on else 0.0 for on, p in zip(live, self._cmd_pitch, strict=True)]
         heat = 1.0 - math.exp(-dt / THERMAL_TIME_CONSTANT_S)
         temperature = self._temperature
-        for j, current in enumerate(self._current_a()):
+        for j, current in enumerate(_currents(self._load())):
             rise = TEMP_RISE_AT_MAX_C * (current / (IDLE_CURRENT_A + CURRENT_AT_MAX_A)) ** 2
             temperature[j] += (self.water_temperature_c + rise - temperature[j]) * heat
 
@@ -209,9 +214,6 @@ class EscEmulator:
         top = self.model.thrust_max_n
         return [min(max(x / top, 0.0), 1.0) for x in self._thrust]
 
-    def _current_a(self) -> list[float]:
-        return [IDLE_CURRENT_A + CURRENT_AT_MAX_A * load**1.5 for load in self._load()]
-
     def channel_state(self, j: int) -> EscState:
         """The state of jet ``j``, as its EscStatus reports it."""
         if not self.homed:
@@ -228,8 +230,9 @@ class EscEmulator:
         """The frames to send at sim time ``t``: EscStatus per jet at 20 Hz, EscHeartbeat 1 Hz."""
         out: list[can.Message] = []
         if self._status.due(t):
-            current = self._current_a()
-            for j, load in enumerate(self._load()):
+            loads = self._load()
+            current = _currents(loads)
+            for j, load in enumerate(loads):
                 status = EscStatus(
                     thruster=j,
                     rpm=round(RPM_AT_MAX * math.sqrt(load)),
@@ -240,7 +243,7 @@ class EscEmulator:
                 )
                 out.append(encode(status))
         if self._heartbeat.due(t):
-            volts = BATTERY_V - BATTERY_RESISTANCE_OHM * sum(self._current_a())
+            volts = BATTERY_V - BATTERY_RESISTANCE_OHM * sum(_currents(self._load()))
             out.append(encode(EscHeartbeat(self._heartbeat_counter, self.state(), volts)))
             self._heartbeat_counter = (self._heartbeat_counter + 1) % 256
         return out
