@@ -22,6 +22,12 @@ encoding a frame, and a robot sends its four set-points at once. Counters: ``rej
 (payloads that are not a valid frame, dropped), ``lost`` (gaps in a sender's ``seq``),
 ``reordered`` (a ``seq`` at or below the last one seen), ``overflow`` (frames dropped,
 oldest first, because nobody read them).
+
+A bus that joins while frames flow hears them from when its subscription reaches the
+sender (``has_listeners`` turns true there). Before that, Zenoh may deliver a frame or
+two anyway (sent while the link's initial declarations were still open) and then none
+until the subscription arrives, a few milliseconds later: the joining bus counts that
+gap in ``lost``. Every frame sent after ``has_listeners`` is heard.
 """
 
 from __future__ import annotations
@@ -191,6 +197,13 @@ class ZenohBus(can.BusABC):
             self._pub.put(CAN_FC.encode(batch))  # either side's: one message type
             if self.receive_own_messages:  # the other side's key: heard here, not off the mesh
                 self._on_batch(batch)
+
+    @property
+    def has_listeners(self) -> bool:
+        """True while a bus that hears this side (the other side or a monitor) has its
+        subscription known here, so every frame sent now reaches it; False on a monitor,
+        which sends nothing."""
+        return self._pub is not None and self._pub.matching_status.matching
 
     @property
     def rejected(self) -> int:

@@ -26,7 +26,7 @@ from protocol.transport.can_bus import CanBusError, describe, open_bus, send_fra
 from protocol.transport.can_zenoh import ZenohBus
 
 N_FRAMES = 10_000
-PROBE, ACK = 0x7FF, 0x7FE  # handshake ids: frames sent before the link is up are not heard
+PROBE, ACK = 0x7FF, 0x7FE  # handshake ids: the other process is up and reading
 GARBAGE = [
     b"",
     b"\xc1not msgpack",
@@ -78,8 +78,18 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait(5)
 
 
-def _handshake(bus: can.BusABC, deadline: float) -> None:
-    """Probe until the other side answers: from then on its subscriber is routed."""
+def _until_heard(bus: ZenohBus, deadline: float) -> None:
+    """Wait until the other process's subscription is known here: frames sent before may
+    be delivered or not (the class's docstring), frames sent after all are."""
+    while not bus.has_listeners:
+        if time.monotonic() > deadline:
+            pytest.fail("no subscriber from the other process")
+        time.sleep(0.01)
+
+
+def _handshake(bus: ZenohBus, deadline: float) -> None:
+    """Probe, once the other side is subscribed, until it answers: it is reading."""
+    _until_heard(bus, deadline)
     while time.monotonic() < deadline:
         bus.send(can.Message(arbitration_id=PROBE, is_extended_id=False))
         msg = bus.recv(0.05)
@@ -289,6 +299,75 @@ def test_a_monitor_hears_both_sides_and_sends_nothing():
         session.close()
 
 
+def test_has_listeners_while_a_bus_hears_this_side():
+    from protocol.transport.zenoh_config import make_config
+
+    session = zenoh.open(make_config(connect=[], listen=[]))
+    fc = ZenohBus(4, side="fc", session=session)
+    monitor = ZenohBus(4, session=session)
+
+    def settles(want: bool) -> bool:
+        deadline = time.monotonic() + 2
+        while fc.has_listeners != want and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return fc.has_listeners == want
+
+    try:
+        assert not monitor.has_listeners  # it sends nothing
+        assert settles(True)  # the monitor hears the fc side
+        monitor.shutdown()
+        assert settles(False)
+        other_robot = ZenohBus(5, side="esc", session=session)
+        assert settles(False)  # robot 5's ESCs hear robot 5's flight controller only
+        esc = ZenohBus(4, side="esc", session=session)
+        assert settles(True)
+        for bus in (esc, other_robot):
+            bus.shutdown()
+    finally:
+        fc.shutdown()
+        session.close()
+
+
+def test_a_bus_joining_mid_stream_hears_every_frame_sent_after_has_listeners():
+    # Two sessions linked over TLS, as two processes: frames flow while the monitor joins.
+    ep = mesh_endpoint()
+    fc = ZenohBus(6, side="fc", listen=ep, connect="")
+    stop, heard_from = threading.Event(), []
+
+    def pump() -> None:
+        i = 0
+        while not stop.is_set():
+            if not heard_from and fc.has_listeners:
+                heard_from.append(i)
+            fc.send(can.Message(arbitration_id=0x123, is_extended_id=False,
+                                data=i.to_bytes(4, "little")))  # fmt: skip
+            i += 1
+            time.sleep(0.0005)
+
+    sender = threading.Thread(target=pump)
+    sender.start()
+    monitor = None
+    try:
+        monitor = ZenohBus(6, connect=ep)
+        got: list[int] = []
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            if (msg := monitor.recv(0.1)) is not None:
+                got.append(int.from_bytes(msg.data, "little"))
+                if heard_from and got[-1] >= heard_from[0] + 200:
+                    break
+    finally:
+        stop.set()
+        sender.join()
+        for bus in (monitor, fc):
+            if bus is not None:
+                bus.shutdown()
+    assert heard_from, "the monitor's subscription never reached the sender"
+    after = [i for i in got if i >= heard_from[0]]
+    assert after[:1] == [heard_from[0]]
+    assert after == list(range(after[0], after[0] + len(after)))
+
+
 def test_bad_channel_side_and_taken_endpoint():
     with pytest.raises(ValueError, match="robot id"):
         can.Bus(interface="asr_zenoh", channel="vcan0", connect="", ignore_config=True)
@@ -353,8 +432,9 @@ def test_python_can_logger_prints_frames_from_another_process(tmp_path, mode):
     try:
         assert until(lambda s: "Connected to ZenohBus" in s), said()
         assert "asr_zenoh channel 1" in out[-1]
+        _until_heard(bus, deadline)
         heard = False
-        while not heard and time.monotonic() < deadline:  # the logger's link comes up
+        while not heard and time.monotonic() < deadline:  # the logger reads
             bus.send(can.Message(arbitration_id=PROBE, is_extended_id=False, data=b"\0"))
             heard = until(lambda s: "7ff" in s.lower(), within=0.1)
         assert heard, said()
