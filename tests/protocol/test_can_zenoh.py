@@ -318,11 +318,11 @@ def test_has_listeners_while_a_bus_hears_this_side():
         monitor.shutdown()
         assert settles(False)
         other_robot = ZenohBus(5, side="esc", session=session)
-        assert settles(False)  # robot 5's ESCs hear robot 5's flight controller only
         esc = ZenohBus(4, side="esc", session=session)
         assert settles(True)
-        for bus in (esc, other_robot):
-            bus.shutdown()
+        esc.shutdown()
+        assert settles(False)  # robot 5's ESCs hear robot 5's flight controller only
+        other_robot.shutdown()
     finally:
         fc.shutdown()
         session.close()
