@@ -93,16 +93,22 @@ VARIANTS = {"+prescreen": True, "+noprescreen": False}
 MODEM_OFF = "+solo"
 
 
+def split_name(name: str) -> tuple[str, bool | None, bool]:
+    """(base, pre-screen switch or None, modem off) of a name of the form
+    ``base[+prescreen|+noprescreen][+solo]``, whether or not the base is a known method."""
+    bare = name.removesuffix(MODEM_OFF)
+    for suffix, switch in VARIANTS.items():
+        if bare.endswith(suffix):
+            return bare.removesuffix(suffix), switch, bare != name
+    return bare, None, bare != name
+
+
 def parse_method(name: str) -> tuple[str, bool | None]:
     """(method, pre-screen switch or None) of a name such as ``abc+prescreen`` or
     ``lawnmower+solo``; ValueError naming the known methods when it is none of them."""
-    bare = name.removesuffix(MODEM_OFF)
-    base, on = bare, None
-    for suffix, switch in VARIANTS.items():
-        if bare.endswith(suffix):
-            base, on = bare[: -len(suffix)], switch
+    base, on, off = split_name(name)
     # a method whose modem is already off takes no MODEM_OFF: "solo+solo" is a typo
-    if base in METHODS and (bare == name or METHODS[base].modem):
+    if base in METHODS and (not off or METHODS[base].modem):
         return base, on
     known = ", ".join(METHODS)
     raise ValueError(
@@ -143,4 +149,5 @@ __all__ = [
     "make_brain",
     "modem_on",
     "parse_method",
+    "split_name",
 ]

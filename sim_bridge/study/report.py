@@ -10,7 +10,7 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from firmware_py.search import MODEM_OFF, VARIANTS
+from firmware_py.search import MODEM_OFF, split_name
 from sim_bridge.study import stats
 from sim_bridge.study.run import RunResult
 
@@ -32,12 +32,9 @@ SHOWN = {True: " + pre-screen", False: " without pre-screen"}
 
 def display_name(method: str) -> str:
     """The name a table or figure shows for a method."""
-    if method.endswith(MODEM_OFF):
-        return display_name(method.removesuffix(MODEM_OFF)) + " (modem off)"
-    for suffix, on in VARIANTS.items():
-        if method.endswith(suffix):
-            return display_name(method.removesuffix(suffix)) + SHOWN[on]
-    return DISPLAY_NAMES.get(method, method)
+    base, prescreen, modem_off = split_name(method)
+    shown = DISPLAY_NAMES.get(base, base) + ("" if prescreen is None else SHOWN[prescreen])
+    return shown + (" (modem off)" if modem_off else "")
 
 
 def by_method(results: Iterable[RunResult]) -> dict[str, list[RunResult]]:

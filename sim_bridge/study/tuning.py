@@ -23,7 +23,7 @@ from typing import Any, Literal
 
 import msgspec
 
-from firmware_py.search import MODEM_OFF, VARIANTS
+from firmware_py.search import split_name
 from protocol.errors import InputError
 from protocol.scenario import Scenario, SearchParams
 from sim_bridge.study.engine import Engine
@@ -69,11 +69,7 @@ SHARED: list[Dim] = _CAPTURE
 def space_for(method: str) -> list[Dim]:
     """The dimensions tuned for ``method``, with its VARIANTS suffix, if any, applied (the
     modem off changes none: the same brain, the same knobs)."""
-    method = method.removesuffix(MODEM_OFF)
-    name, prescreen = method, None
-    for suffix, on in VARIANTS.items():
-        if method.endswith(suffix):
-            name, prescreen = method.removesuffix(suffix), on
+    name, prescreen, _ = split_name(method)
     dims = list(SPACES.get(name, SHARED))
     has_draws = any(d[0] == "abc_candidates" for d in dims)
     if prescreen is True and not has_draws:
