@@ -49,7 +49,7 @@ from protocol.messages import CanFrame, CanFrames
 from protocol.mission_key import default_key, load_key
 from protocol.topics import CAN_ESC, CAN_FC
 from protocol.transport.mesh_auth import MeshAuth, agent_role
-from protocol.transport.zenoh_config import make_config
+from protocol.transport.zenoh_config import ZenohConfigError, make_config, open_session
 
 SIDES = ("fc", "esc", "monitor")
 log = logging.getLogger("asr.can")
@@ -132,10 +132,10 @@ class ZenohBus(can.BusABC):
             auth = MeshAuth(load_key(key) if key else default_key(), role, (self.channel,))
             cfg = make_config(zenoh_config, connect=_endpoints(connect),
                               listen=_endpoints(listen), auth=auth)  # fmt: skip
-            try:
-                session = zenoh.open(cfg)
-            except Exception as exc:  # zenoh's own error type, e.g. the endpoint is taken
-                raise can.CanInitializationError(f"asr_zenoh: cannot open Zenoh: {exc}") from exc
+            try:  # open_session: Zenoh's log at errors only, RUST_LOG as in every process
+                session = open_session(cfg)
+            except ZenohConfigError as exc:  # e.g. the endpoint is taken
+                raise can.CanInitializationError(f"asr_zenoh: {exc}") from exc
             where = ", ".join(
                 f"{k} {cfg.get_json(f'{k}/endpoints')}" for k in ("connect", "listen")
             )

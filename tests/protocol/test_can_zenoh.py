@@ -377,8 +377,27 @@ def test_bad_channel_side_and_taken_endpoint():
         s.bind(("127.0.0.1", 0))
         s.listen()
         ep = f"tls/127.0.0.1:{s.getsockname()[1]}"
-        with pytest.raises(can.CanInitializationError, match="cannot open Zenoh"):
+        with pytest.raises(can.CanInitializationError, match="cannot open the Zenoh session"):
             ZenohBus(1, connect="", listen=ep)
+
+
+@pytest.mark.parametrize("rust_log", [None, "zenoh::net::runtime=info"])
+def test_zenoh_log_is_errors_only_unless_rust_log_asks(rust_log):
+    """A bus opened by a python-can tool prints none of Zenoh's chatter over the frames it
+    lists, and RUST_LOG still turns Zenoh's log on when a user debugs the link."""
+    env = {k: v for k, v in os.environ.items() if k != "RUST_LOG"}
+    if rust_log:
+        env["RUST_LOG"] = rust_log
+    code = (
+        "import can; "
+        "can.Bus(interface='asr_zenoh', channel=1, connect='', side='monitor').shutdown()"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, env=env,
+        timeout=60, check=True,
+    )  # fmt: skip
+    log = out.stdout + out.stderr
+    assert ("zenoh::net::runtime" in log) == bool(rust_log), log
 
 
 # ------------------------------------------------------------- python-can's logger
