@@ -18,7 +18,9 @@ The methods (``METHODS`` in the package names them):
 - ``ImprovedABC`` (``iabc``): ours. As the paper, plus: the one-step box adapts to the
   reading (a fraction of the distance Eq. 1 implies); the signal-model pre-screen on
   (``prescreen``: ``abc_candidates`` draws, the one nearest where Eq. 1, inverted over
-  the alliance's readings, puts the target); members start from where they arrived; a
+  the alliance's readings, puts the target), which ranks as many Eq. 10 draws of the
+  whole box beside Eq. 11's (Eq. 11 moves a fraction of the gap between two sources: once
+  the members' sources meet, it crawls); members start from where they arrived; a
   backup keeps the better of its own source and its find; sources that have met are
   split by a small random step.
 - ``StandardABC`` (``abc``): Karaboga's ABC mapped onto robots. The first ceil(n/2)
@@ -287,6 +289,15 @@ class ImprovedABC(PaperABC):
     def start(self, p: Vec, fit: float, t: float) -> None:
         super().start(p, fit, t)
         self._random_start = False  # it starts from where it arrived
+
+    def _propose(self, p: Vec, t: float, n: int) -> list[Vec]:
+        draws = super()._propose(p, t, n)
+        if self.prescreen and self.role in ("employed", "onlooker") and len(self.pool(t)) > 1:
+            # alone, Eq. 11 already falls back to Eq. 10 (no partner to move against)
+            assert self.own is not None
+            base = self._chosen if self._chosen is not None else self.own
+            draws += [self.box_random(base.position) for _ in range(n)]
+        return draws
 
     def _update(self, q: Vec, fit: float, t: float) -> None:
         if self.role == "scout":

@@ -313,6 +313,27 @@ def test_the_prescreen_brings_every_method_nearer_the_estimate(cls):
     assert with_it < 0.9 * without, (with_it, without)
 
 
+def test_iabc_steps_on_when_the_alliances_sources_have_met():
+    """Eq. 11's move is a fraction of the gap between two sources: once a recruit's source
+    is next to this one it shrinks to nothing, and an alliance crawled where a robot alone
+    strode. I-ABC's pre-screen also ranks whole-box Eq. 10 draws, so the step stays long."""
+    target = np.array([62.0, 50.0, 50.0])
+    p = np.array([50.0, 50.0, 50.0])
+    for cls, strides in ((ImprovedABC, True), (PaperABC, False)):
+        gains = []
+        for seed in range(20):
+            cap = make(cls, seed=seed, members=(1, 2), abc_step_m=6.0, prescreen=True)
+            cap.start(p, 8.0, 0.0)
+            cap._random_start = False
+            cap.on_share(2, (50.2, 49.9, 50.1), 7.9, 0, 0.0)  # met: 0.2 m apart
+            feed_target(cap, target)
+            q = cap.next_candidate(p, 1.0)
+            gains.append(float(np.linalg.norm(p - target) - np.linalg.norm(q - target)))
+        # a stride: most of the 6 m step made good towards the target; a crawl: about the
+        # 1 m split of sources that met, in a random direction
+        assert bool(np.median(gains) > 3.0) == strides, (cls.__name__, np.median(gains))
+
+
 def test_homing_heads_for_the_estimate_and_explores_until_there_is_one():
     cap = make(Homing, abc_step_m=6.0)
     p = np.array([50.0, 50.0, 50.0])
