@@ -93,7 +93,7 @@ class Brain:
         # with the modem off there is nothing to pace
         plan = config.modem if modem else None
         self._plan = plan
-        self.prm = paced(config.params, plan)
+        self.prm = self._settings(config.params)
         self.signal = config.signal
         self.rng = np.random.default_rng([config.seed, config.robot_id])
         self.knowledge = Knowledge(config.world_size_m, config.robot_radius_m)
@@ -139,14 +139,22 @@ class Brain:
         part reads them at its next use; a value derived once (the capture's step, the
         cruise's temperature) changes at its next start. The visited-cell grid keeps its
         cell: ``memory_cell_m`` takes effect when the brain is next made."""
-        self.prm = paced(msgspec.structs.replace(params, memory_cell_m=self.prm.memory_cell_m),
-                         self._plan)  # fmt: skip
+        self.prm = self._settings(
+            msgspec.structs.replace(params, memory_cell_m=self.prm.memory_cell_m)
+        )
         self.alliances.prm = self.prm
         self.cruise.params = self.prm
         if self.capture is not None:
             self.capture.params = self.prm
         self.outbox.rules = rules_for(self.prm)
         self._derive()
+
+    def _settings(self, params: SearchParams) -> SearchParams:
+        """``[search]`` as this robot runs it: timings paced to its modem; with the modem
+        off, alliances of one, since nobody can hear a NOTICE or send a bid (a noticer would
+        wait out a bid window and re-open auctions for recruits that cannot come)."""
+        prm = paced(params, self._plan)
+        return prm if self.modem else msgspec.structs.replace(prm, alliance_size=1)
 
     def _derive(self) -> None:
         self._sensed_radius = self.prm.sensed_fraction * self.notice_radius

@@ -7,6 +7,7 @@ from brains import KEYS, Net, config
 
 from firmware_py.search import METHODS, BrainInput, make_brain, modem_on, parse_method
 from firmware_py.search.cruise import Lawnmower
+from firmware_py.search.types import RobotFlag
 from protocol import acoustic as ac
 
 
@@ -48,6 +49,18 @@ def test_with_its_modem_off_a_method_sends_nothing_and_hears_nothing(method):
         brain.step(BrainInput(t=0.0, position=(12.0, 10.0, 10.0), yaw_rad=0.0, intensity=0.0,
                               sonar=None, sonar_max_m=10.0, frames=(status,)))  # fmt: skip
         assert brain.counters.frames_in == counted
+
+
+def test_with_its_modem_off_a_noticer_waits_for_no_bids():
+    """Nobody can bid to a robot whose modem is off: it forms alliances of one, starting
+    its capture at once instead of waiting out a bid window and re-opening auctions."""
+    flags = {}
+    for method in ("iabc", "solo"):
+        net = Net({1: (10.0, 10.0, 10.0), 2: (12.0, 10.0, 10.0)}, method=method)
+        assert net.brains[1].cfg.params.alliance_size == 3
+        net.run(1.5, intensity={1: 4.0})  # robot 1 notices; the bid window is 3 s
+        flags[method] = net.brains[1].flag
+    assert flags == {"iabc": RobotFlag.FOUND, "solo": RobotFlag.SEARCHING}
 
 
 def test_the_modem_off_keeps_the_method_s_cruise_and_capture():
