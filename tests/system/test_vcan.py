@@ -47,6 +47,9 @@ def test_open_bus_picks_socketcan_on_vcan_id(vcan0, no_can_config):
         bus.shutdown()
 
 
+WINDOW = 100  # frames sent ahead of the reader, well inside the socket's buffer
+
+
 @pytest.mark.vcan
 def test_1000_frames_between_two_socketcan_buses(vcan0):
     n = 1000
@@ -54,7 +57,7 @@ def test_1000_frames_between_two_socketcan_buses(vcan0):
     got: list[can.Message] = []
 
     def read() -> None:  # read while sending: the socket buffer holds only a few hundred
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 60
         while len(got) < n and time.monotonic() < deadline:
             msg = rx.recv(0.1)
             if msg is not None:
@@ -64,6 +67,10 @@ def test_1000_frames_between_two_socketcan_buses(vcan0):
     reader.start()
     try:
         for i in range(n):
+            # vcan drops what a full receive buffer cannot take, and under software
+            # emulation the reader can fall that far behind: keep within a window of it
+            while i - len(got) >= WINDOW and reader.is_alive():
+                time.sleep(0.001)
             tx.send(
                 can.Message(
                     arbitration_id=i & 0x7FF, is_extended_id=False, data=i.to_bytes(2, "little")
