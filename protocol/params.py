@@ -49,6 +49,7 @@ _NAMES: dict[Table, dict[str, str]] = {
         "t_min": "SRCH_T_MIN",
         "safety_margin_m": "SRCH_SAFE_MARGIN",
         "peer_memory_s": "SRCH_PEER_MEM",
+        "peer_goal_fraction": "SRCH_PEER_GOAL",
         "bid_window_s": "SRCH_BID_WIN",
         "award_wait_s": "SRCH_AWARD_WAIT",
         "award_repeats": "SRCH_AWARD_RPT",

@@ -39,18 +39,19 @@ from firmware_py.search.types import (
 
 
 def _walk(b: Brain) -> ImprovedRandomWalk:
-    return ImprovedRandomWalk(b.knowledge, b.memory, b.prm, b.rng)
+    return ImprovedRandomWalk(b.knowledge, b.memory, b.prm, b.rng, notice_radius_m=b.notice_radius)
 
 
 def _levy(b: Brain) -> LevyWalk:
-    return LevyWalk(b.knowledge, b.memory, b.prm, b.rng)
+    return LevyWalk(b.knowledge, b.memory, b.prm, b.rng, notice_radius_m=b.notice_radius)
 
 
 def _paper_walk(b: Brain) -> PaperRandomWalk:
     # its own memory list L (the positions it has been at), not the brain's sensed spheres
     return PaperRandomWalk(
-        b.knowledge, VisitedCells(b.cfg.world_size_m, b.prm.memory_cell_m), b.prm, b.rng
-    )
+        b.knowledge, VisitedCells(b.cfg.world_size_m, b.prm.memory_cell_m), b.prm, b.rng,
+        notice_radius_m=b.notice_radius,
+    )  # fmt: skip
 
 
 def _lawnmower(b: Brain) -> Lawnmower:

@@ -185,9 +185,11 @@ class Brain:
         self._claim()
         if t >= self._next_status:
             self._next_status = t + self.prm.status_period_s
+            assert self.goal is not None  # _advance leaves one
             self._send(
                 ac.Status, position=ac.POSITION.clamp(p), stage=self.stage,
                 flags=self.status_flags, locks=ac.LOCKS.clamp(self._known_locks()),
+                goal=ac.POSITION.clamp(self.goal.point),
             )  # fmt: skip
             self._announce_locks(t)
         for cls, fields in self.outbox.release(t):
@@ -424,7 +426,7 @@ class Brain:
     def _on_status(self, msg: ac.Status, t: float) -> None:
         self._peer_locks[msg.src] = msg.locks
         p = np.asarray(msg.position, dtype=np.float64)
-        self.knowledge.add_peer(msg.src, t, p)
+        self.knowledge.add_peer(msg.src, t, p, msg.goal)
         if self.cruise.shares_memory:  # the paper's walk remembers only its own cells
             self.memory.add_sensed(p, self._sensed_radius)
 

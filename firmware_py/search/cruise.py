@@ -4,7 +4,8 @@
 frontier when every draw fails); ``PaperRandomWalk`` is the walk as the text gives it;
 ``LevyWalk`` and ``Lawnmower`` are baselines with the same interface. Each returns the next
 goal from the robot's own knowledge. ``shares_memory`` says whether the memory list may
-hold the peers' reported positions (the brain adds them only then).
+hold the peers' reported positions (the brain adds them only then), and whether a walk
+leaves the ground around the goals peers announce to them.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ class _Cruise:
     memory: VisitedCells
     params: SearchParams
     rng: np.random.Generator
+    notice_radius_m: float = field(kw_only=True)
 
     shares_memory: ClassVar[bool]  # may the memory list hold the peers' cells too?
 
@@ -52,22 +54,35 @@ class _Walk(_Cruise):
     def _step(self) -> float:
         raise NotImplementedError
 
-    def _candidates(self, p: Vec) -> Iterator[Vec]:
+    def _clearance(self) -> float:
+        """How far from a peer's announced goal this walk keeps its own (0: it heeds none)."""
+        return self.params.peer_goal_fraction * self.notice_radius_m if self.shares_memory else 0.0
+
+    def _candidates(self, p: Vec, t: float) -> Iterator[Vec]:
         """Up to ``proposals`` draws of Eq. 4, less those in remembered cells, in another
-        alliance's claimed sphere, or blocked."""
+        alliance's claimed sphere, near where a peer heads, or blocked."""
+        kn, clearance, age = self.knowledge, self._clearance(), self.params.peer_memory_s
         for _ in range(self.params.proposals):
             step = self._step()
-            q = self.knowledge.clamp(p + random_direction(self.rng) * step)
-            if q not in self.memory and not self.knowledge.claimed(q) and self._clear(p, q):
+            q = kn.clamp(p + random_direction(self.rng) * step)
+            if (
+                q not in self.memory
+                and not kn.claimed(q)
+                and not (clearance and kn.near_peer_goal(q, t, clearance, age))
+                and self._clear(p, q)
+            ):
                 yield q
 
     def _nearest_new(self, p: Vec, t: float) -> Vec:
         """Every draw failed: head for the nearest unvisited cell, one nearer to this robot
-        than to any peer, so that robots heading for new ground spread out."""
+        than to any peer and away from where the peers head, so that robots heading for
+        new ground spread out."""
         if self.memory.full:
             self.memory.clear()  # the whole box is covered: start a fresh sweep
-        peers = self.knowledge.peer_positions(t, self.params.peer_memory_s)
-        target = self.memory.nearest_unvisited(p, peers)
+        age = self.params.peer_memory_s
+        peers = self.knowledge.peer_positions(t, age)
+        goals = self.knowledge.peer_goals(t, age)
+        target = self.memory.nearest_unvisited(p, peers, goals, self._clearance())
         assert target is not None
         return self.knowledge.clamp(target)
 
@@ -94,7 +109,7 @@ class ImprovedRandomWalk(_Walk):
     def next_goal(self, p: Vec, t: float, history: SignalHistory) -> Vec:
         prm = self.params
         e_here = evaluation(p, t, history, self.knowledge, prm)
-        for q in self._candidates(p):
+        for q in self._candidates(p, t):
             self.proposed += 1
             d_e = evaluation(q, t, history, self.knowledge, prm) - e_here
             if accept(d_e, self.schedule.temperature, self.rng.random()):
@@ -168,7 +183,7 @@ class LevyWalk(_Walk):
         return max(min(step_min * mantegna_step(self.beta, self.rng), longest), step_min)
 
     def next_goal(self, p: Vec, t: float, history: SignalHistory) -> Vec:
-        q = next(self._candidates(p), None)
+        q = next(self._candidates(p, t), None)
         return self._nearest_new(p, t) if q is None else q
 
 
@@ -190,7 +205,6 @@ class Lawnmower(_Cruise):
     shares_memory: ClassVar[bool] = True
     robot_id: int = field(kw_only=True)
     roster: tuple[int, ...] = field(kw_only=True)
-    notice_radius_m: float = field(kw_only=True)
     launch_positions_m: tuple[tuple[float, float, float], ...] = field(default=(), kw_only=True)
 
     def __post_init__(self) -> None:

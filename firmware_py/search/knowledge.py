@@ -1,9 +1,9 @@
 """What a robot has learnt of its surroundings, and the crash cost it implies (Eq. 9).
 
 Obstacles are unknown at the start; sonar returns become remembered obstacle points.
-Peers are known only from the positions they report in their frames. The world box is
-known (it is the mission's search area). Claims are the spheres of targets that other
-alliances hold, where this robot's cruise does not go.
+Peers are known only from the positions (and the goals) they report in their frames.
+The world box is known (it is the mission's search area). Claims are the spheres of
+targets that other alliances hold, where this robot's cruise does not go.
 """
 
 from __future__ import annotations
@@ -49,6 +49,7 @@ class Knowledge:
         # The same as Python floats, for the per-point tests (float arithmetic is numpy's,
         # element for element, without a small array's overhead).
         self._peer_xyz: dict[int, tuple[float, float, float, float]] = {}  # id -> (t, x, y, z)
+        self._goal_xyz: dict[int, tuple[float, float, float, float]] = {}  # where each heads
         r = robot_radius_m
         self._inner = tuple((self.size - r).tolist())  # the far faces a robot radius in
         self._walls = tuple((self.size - _WALL_TOL_M).tolist())
@@ -82,10 +83,14 @@ class Knowledge:
                 self._points[self._n] = (x, y, z)
                 self._n += 1
 
-    def add_peer(self, robot_id: int, t: float, position: Vec) -> None:
+    def add_peer(
+        self, robot_id: int, t: float, position: Vec, goal: Vec | Sequence[float] | None = None
+    ) -> None:
+        """A peer's report at t: its position, and where it is heading (None: where it is)."""
         q = np.asarray(position, dtype=np.float64)
         self._peers[robot_id] = (t, q)
         self._peer_xyz[robot_id] = (t, *q.tolist())
+        self._goal_xyz[robot_id] = (t, *(_xyz(q) if goal is None else _xyz(goal)))
 
     def set_claims(self, spheres: Sequence[tuple[Vec, float]]) -> None:
         """The claimed spheres, (centre, radius) each, in place of the last ones."""
@@ -147,19 +152,22 @@ class Knowledge:
         fresh = [q for tp, q in self._peers.values() if t - tp <= max_age_s]
         return np.array(fresh).reshape(-1, 3)
 
+    def peer_goals(self, t: float, max_age_s: float) -> np.ndarray:
+        """Where the peers reported within ``max_age_s`` are heading, one row each."""
+        fresh = [g for tg, *g in self._goal_xyz.values() if t - tg <= max_age_s]
+        return np.array(fresh, dtype=np.float64).reshape(-1, 3)
+
+    def near_peer_goal(self, p: Vec, t: float, radius_m: float, max_age_s: float) -> bool:
+        """Is p within ``radius_m`` of where a peer reported within ``max_age_s`` heads?"""
+        return _any_within(self._goal_xyz, *_xyz(p), t, radius_m, max_age_s)
+
     def peer_near(self, p: Vec, t: float, margin_m: float, max_age_s: float) -> bool:
         return self._peer_near(*_xyz(p), t, margin_m, max_age_s)
 
     def _peer_near(
         self, x: float, y: float, z: float, t: float, margin_m: float, max_age_s: float
     ) -> bool:
-        m2 = margin_m**2
-        for tp, qx, qy, qz in self._peer_xyz.values():
-            if t - tp <= max_age_s:
-                dx, dy, dz = qx - x, qy - y, qz - z
-                if dx * dx + dy * dy + dz * dz < m2:  # summed in numpy's order: x, y, z
-                    return True
-        return False
+        return _any_within(self._peer_xyz, x, y, z, t, margin_m, max_age_s)
 
     def crash_cost(self, p: Vec, t: float, margin_m: float, peer_age_s: float) -> int:
         """Eq. 9: one for each of Obstacle(P), AUV(P) and Range(P) that holds.
@@ -173,3 +181,18 @@ class Knowledge:
             + int(self._peer_near(x, y, z, t, margin_m, peer_age_s))
             + int(not self._inside(x, y, z))
         )
+
+
+def _any_within(
+    reports: Mapping[int, tuple[float, float, float, float]],
+    x: float, y: float, z: float, t: float, radius_m: float, max_age_s: float,
+) -> bool:  # fmt: skip
+    """Is a point of ``reports`` (id -> (t, x, y, z)) no older than ``max_age_s`` within
+    ``radius_m`` of (x, y, z)?"""
+    r2 = radius_m**2
+    for tp, qx, qy, qz in reports.values():
+        if t - tp <= max_age_s:
+            dx, dy, dz = qx - x, qy - y, qz - z
+            if dx * dx + dy * dy + dz * dz < r2:  # summed in numpy's order: x, y, z
+                return True
+    return False

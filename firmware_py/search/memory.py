@@ -146,10 +146,18 @@ class VisitedCells:
         self._view[:] = 0
         self._count = 0
 
-    def nearest_unvisited(self, p: Vec, peers: np.ndarray | None = None) -> Vec | None:
+    def nearest_unvisited(
+        self,
+        p: Vec,
+        peers: np.ndarray | None = None,
+        goals: np.ndarray | None = None,
+        clearance_m: float = 0.0,
+    ) -> Vec | None:
         """Centre of the closest cell not in the list (None when every cell is). With the
         peers' last known positions, prefer cells nearer this robot than to any peer, so
-        robots heading for new ground spread out instead of racing for the same cell."""
+        robots heading for new ground spread out instead of racing for the same cell; of
+        those, with the goals the peers announced, prefer cells farther than
+        ``clearance_m`` from every one: a peer heading there will sense them."""
         if self.full:
             return None
         if self._centres is None:
@@ -158,7 +166,19 @@ class VisitedCells:
         centres = self._centres[self._view == 0]
         mine = np.linalg.norm(centres - p, axis=1)
         if peers is not None and len(peers):
-            theirs = np.min(np.linalg.norm(centres[:, None, :] - peers[None], axis=2), axis=1)
-            if np.any(mine <= theirs):
-                mine = np.where(mine <= theirs, mine, np.inf)
+            mine = _preferring(mine, mine <= _nearest(centres, peers))
+        if goals is not None and len(goals) and clearance_m > 0:
+            mine = _preferring(mine, _nearest(centres, goals) >= clearance_m)
         return centres[np.argmin(mine)]
+
+
+def _nearest(points: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """Each point's distance to the nearest of ``others``."""
+    return np.min(np.linalg.norm(points[:, None, :] - others[None], axis=2), axis=1)
+
+
+def _preferring(distance: np.ndarray, preferred: np.ndarray) -> np.ndarray:
+    """``distance`` with the cells not preferred set out of reach, unless that leaves none
+    (cells already out of reach stay so)."""
+    kept = np.where(preferred, distance, np.inf)
+    return kept if np.any(np.isfinite(kept)) else distance

@@ -100,7 +100,8 @@ class Outbox:
         if len(sent) == 1:
             return next(iter(sent.items()))
         self.counts["bundled"] += 1
-        share, status = sent[ac.Share], sent[ac.Status]
+        share, status = sent[ac.Share], dict(sent[ac.Status])
+        status.pop("goal", None)  # a capturing robot's goal lies in its claimed sphere
         return ac.StatusShare, {**share, **status, "share_position": share["position"]}
 
     def _value(self, w: _Waiting, t: float) -> float:

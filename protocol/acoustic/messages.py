@@ -47,7 +47,9 @@ class Status(msgspec.Struct, frozen=True):
     """A robot's periodic heartbeat: where it is, its mission stage and health flags.
 
     ``locks`` is how many targets the sender knows to be locked (0..15): a robot that
-    locked one announces it until every peer's STATUS shows it knows."""
+    locked one announces it until every peer's STATUS shows it knows. ``goal`` is where
+    the sender is heading (its cruise goal): peers leave the ground around it to the
+    sender. Left out, it is ``position``: a robot going nowhere is where it heads."""
 
     src: int
     seq: int
@@ -55,6 +57,11 @@ class Status(msgspec.Struct, frozen=True):
     stage: Stage
     flags: StatusFlag
     locks: int = 0
+    goal: tuple[float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.goal is None:
+            msgspec.structs.force_setattr(self, "goal", self.position)
 
 
 class Notice(msgspec.Struct, frozen=True):
@@ -116,7 +123,8 @@ class StatusShare(msgspec.Struct, frozen=True):
     """A STATUS and a SHARE of the same sender in one frame: on a slow modem one frame a
     slot goes, and the two facts a capturing robot sends most often then share one turn,
     one preamble and one header. ``share_position`` is the SHARE's ``position``;
-    ``status()`` and ``share()`` give the two messages it carries, with its ``seq``."""
+    ``status()`` and ``share()`` give the two messages it carries, with its ``seq``. It
+    carries no ``goal``: the SHARE's position says where the sender's search is."""
 
     src: int
     seq: int
@@ -132,6 +140,8 @@ class StatusShare(msgspec.Struct, frozen=True):
     source: int = 0
 
     def status(self) -> Status:
+        """The STATUS it carries; its goal is its position (a capturing robot's next
+        points lie within the target's sphere, which its alliance claims anyway)."""
         return Status(self.src, self.seq, self.position, self.stage, self.flags, self.locks)
 
     def share(self) -> Share:
@@ -189,7 +199,7 @@ _STATUS = (POSITION, Enumerated("stage", Stage, 3), Flags("flags", StatusFlag, 5
 _SHARE = (TARGET, ITERATION, POSITION, FITNESS, TRIALS, SOURCE)
 
 SCHEMAS: tuple[Schema, ...] = (
-    Schema(1, Status, _STATUS),
+    Schema(1, Status, (*_STATUS, _position("goal"))),
     Schema(2, Notice, (TARGET, POSITION, INTENSITY)),
     Schema(3, Bid, (TARGET, COST)),
     Schema(4, Award, (TARGET, POSITION, Repeated("members", robot_id("id"), 8))),

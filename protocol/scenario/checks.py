@@ -283,6 +283,7 @@ _SEARCH_COUNTS = {
     "lock_confirm": 1,
 }
 _SEARCH_FRACTIONS = ("sensed_fraction", "abc_step_fraction", "t_decay")
+_SEARCH_NON_NEGATIVE = ("peer_goal_fraction",)  # 0 switches it off
 _CONTROL_FRACTIONS = ("force_fraction", "yaw_torque_fraction")
 _CONTROL_NON_NEGATIVE = ("integral_limit_n", "force_filter_s", "heading_hold_radius_m")
 
@@ -303,6 +304,8 @@ def check_settings(s: SearchParams, c: ControlGains, fs: FailsafeTimeouts) -> No
         elif name in _SEARCH_FRACTIONS:
             _positive(key, value)
             _fraction(key, value)
+        elif name in _SEARCH_NON_NEGATIVE:
+            _non_negative(key, value)
         else:
             _positive(key, value)
     if s.step_max_m < s.step_min_m:

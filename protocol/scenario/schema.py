@@ -170,6 +170,9 @@ class SearchParams(_Table):
     t_min: float = 0.05
     safety_margin_m: float = 3.0  # CrashCheck counts a hazard this close
     peer_memory_s: float = 60.0  # how long a peer's reported position counts as a hazard
+    # A cruising robot leaves the ground within this fraction of the notice radius of a
+    # peer's announced goal (STATUS ``goal``) to that peer, which will sense it; 0: off.
+    peer_goal_fraction: float = 1.2
     # alliance (III-B)
     bid_window_s: float = 3.0
     award_wait_s: float = 12.0  # a bidder that hears no award by then forgets the auction

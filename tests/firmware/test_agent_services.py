@@ -58,9 +58,9 @@ def test_param_list_is_every_setting_with_its_scenario_value(robot):
         lambda got: len(param_values(got)) >= len(P.PARAMS),
     )
     values = {m.param_id: m for m in param_values(got)}
-    assert len(values) == len(P.PARAMS) == 49
-    assert {m.param_count for m in values.values()} == {49}
-    assert sorted(m.param_index for m in values.values()) == list(range(49))
+    assert len(values) == len(P.PARAMS) == 50
+    assert {m.param_count for m in values.values()} == {50}
+    assert sorted(m.param_index for m in values.values()) == list(range(50))
     sc = load_scenario(SCENARIOS / "paper.toml")
     assert values["SRCH_STEP_MAX"].param_value == pytest.approx(sc.search.step_max_m)
     assert values["SRCH_STEP_MAX"].param_type == mav.MAV_PARAM_TYPE_REAL32

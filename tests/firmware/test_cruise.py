@@ -49,11 +49,14 @@ def test_temperature_schedule_cools_geometrically_to_its_floor():
     assert s.temperature == 1.0
 
 
+NOTICE_M = 29.4  # the paper scenario's notice radius
+
+
 def _walker(seed=0, cls=ImprovedRandomWalk, **params):
     prm = SearchParams(**params)
     know = Knowledge((100.0, 100.0, 100.0), 0.125)
     mem = VisitedCells((100.0, 100.0, 100.0), prm.memory_cell_m)
-    return cls(know, mem, prm, np.random.default_rng(seed)), know, mem
+    return cls(know, mem, prm, np.random.default_rng(seed), notice_radius_m=NOTICE_M), know, mem
 
 
 def test_memory_list_is_never_revisited():
@@ -108,7 +111,8 @@ def _levy_steps(n, seed=2, size=10_000.0):
     """Step lengths from mid-box in a box so large that no wall or cap cuts the tail."""
     prm = SearchParams(memory_cell_m=100.0)
     know = Knowledge((size,) * 3, 0.125)
-    walk = LevyWalk(know, VisitedCells((size,) * 3, 100.0), prm, np.random.default_rng(seed))
+    walk = LevyWalk(know, VisitedCells((size,) * 3, 100.0), prm, np.random.default_rng(seed),
+                    notice_radius_m=NOTICE_M)  # fmt: skip
     p = np.full(3, size / 2)
     return np.array([np.linalg.norm(walk.next_goal(p, 0.0, SignalHistory()) - p) for _ in range(n)])
 
@@ -344,3 +348,26 @@ def test_cruising_brain_steps_without_frames_or_readings():
     out = b.step(BrainInput(0.0, np.array([10.0, 10.0, 10.0]), 0.0, None, None, 10.0))
     assert out.goal.shape == (3,)
     assert out.stage.name == "CRUISE"
+
+
+def test_our_walk_leaves_the_ground_a_peer_heads_for_and_the_paper_walk_does_not():
+    p = np.array([50.0, 50.0, 50.0])
+    goal = np.array([60.0, 50.0, 50.0])  # a peer heading 10 m off
+    clearance = SearchParams().peer_goal_fraction * NOTICE_M
+    for cls in (ImprovedRandomWalk, LevyWalk):
+        walk, know, _ = _walker(seed=4, cls=cls)
+        know.add_peer(2, 0.0, np.array([90.0, 90.0, 90.0]), goal)
+        goals = [walk.next_goal(p, 1.0, SignalHistory()) for _ in range(100)]
+        assert min(np.linalg.norm(q - goal) for q in goals) >= clearance, cls.__name__
+        # once the report is older than peer_memory_s, that ground is free again
+        late = 1.0 + SearchParams().peer_memory_s + 1.0
+        again = [walk.next_goal(p, late, SignalHistory()) for _ in range(100)]
+        assert min(np.linalg.norm(q - goal) for q in again) < clearance, cls.__name__
+    walk, know, _ = _walker(seed=4, peer_goal_fraction=0.0)
+    know.add_peer(2, 0.0, np.array([90.0, 90.0, 90.0]), goal)
+    off = [walk.next_goal(p, 1.0, SignalHistory()) for _ in range(100)]
+    assert min(np.linalg.norm(q - goal) for q in off) < clearance  # 0: the rule is off
+    paper, know, _ = _walker(seed=4, cls=PaperRandomWalk)
+    know.add_peer(2, 0.0, np.array([90.0, 90.0, 90.0]), goal)
+    steps = [paper.next_goal(p, 1.0, SignalHistory()) for _ in range(100)]
+    assert min(np.linalg.norm(q - goal) for q in steps) < clearance  # it heeds no peer

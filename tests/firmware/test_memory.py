@@ -182,3 +182,23 @@ def test_nearest_unvisited_is_the_set_forms(peers):
         assert got not in mem
         mem.add_sensed(p, 14.0)
         ref.add_sensed(p, 14.0)
+
+
+def test_the_nearest_unvisited_cell_is_left_to_a_peer_heading_near_it():
+    mem = VisitedCells((100.0, 100.0, 100.0), 10.0)
+    p = np.array([5.0, 5.0, 5.0])
+    assert np.array_equal(mem.nearest_unvisited(p), p)  # its own cell, nothing remembered
+    goal = np.array([[15.0, 15.0, 15.0]])  # a peer heads just past this robot's corner
+    got = mem.nearest_unvisited(p, None, goal, 30.0)
+    assert np.linalg.norm(got - goal[0]) >= 30.0
+    centres = (np.indices(mem.shape).reshape(3, -1).T + 0.5) * 10.0
+    clear = centres[np.linalg.norm(centres - goal[0], axis=1) >= 30.0]
+    assert np.linalg.norm(got - p) == np.linalg.norm(clear - p, axis=1).min()  # the nearest such
+    assert np.array_equal(mem.nearest_unvisited(p, None, goal, 0.0), p)  # clearance 0: off
+    # every unvisited cell near the goal: the rule gives way rather than give nothing
+    everywhere = np.array([[50.0, 50.0, 50.0]])
+    assert np.array_equal(mem.nearest_unvisited(p, None, everywhere, 500.0), p)
+    # of the cells nearer this robot than a peer, those away from the goals
+    peer = np.array([[95.0, 95.0, 95.0]])
+    both = mem.nearest_unvisited(p, peer, goal, 30.0)
+    assert np.array_equal(both, got)

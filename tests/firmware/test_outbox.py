@@ -94,7 +94,8 @@ def test_the_most_valuable_goes_first_and_a_type_kept_waiting_rises():
         assert box.release(float(t))[0][0] is ac.Share
     box.put(100.0, ac.Share, share(100))
     box.put(100.0, ac.Status, status(2.0))
-    box.pacer = Fits(ac.SIZES[ac.Share])  # a turn too short for both in one frame
+    # a turn for either alone, too short for both in one frame
+    box.pacer = Fits(max(ac.SIZES[ac.Share], ac.SIZES[ac.Status]))
     # SHARE: 3 x 1 s / 90 = 0.03; STATUS: 1 x 99 s / 60 = 1.65, so it goes first
     assert [box.release(100.0)[0][0] for _ in range(2)] == [ac.Status, ac.Share]
 
@@ -113,7 +114,7 @@ def test_a_status_and_a_share_waiting_together_go_as_one_status_share():
 
 
 def test_where_a_status_share_does_not_fit_the_turn_the_best_one_goes_alone():
-    box = Outbox(Fits(ac.SIZES[ac.Share]), RULES)
+    box = Outbox(Fits(max(ac.SIZES[ac.Share], ac.SIZES[ac.Status])), RULES)
     box.put(0.0, ac.Share, share(4))
     box.put(0.0, ac.Status, status(7.0))
     assert [box.release(1.0)[0][0] for _ in range(2)] == [ac.Share, ac.Status]

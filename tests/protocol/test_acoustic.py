@@ -86,10 +86,15 @@ def seal(body: bytes, key: bytes = KEY) -> bytes:
 
 
 def status_body(
-    version=1, type_id=1, src=7, seq=200, x=500, y=500, z=100, stage=1, flags=3, locks=0
-) -> bytes:
+    version=1, type_id=1, src=7, seq=200, x=500, y=500, z=100, stage=1, flags=3, locks=0,
+    goal=(500, 500, 100),
+) -> bytes:  # fmt: skip
     header = [(version, 3), (type_id, 4), (src, 8), (seq, 8)]
-    return pack([*header, (x, 14), (y, 14), (z, 13), (stage, 3), (flags, 5), (locks, 4)])
+    gx, gy, gz = goal
+    return pack([
+        *header, (x, 14), (y, 14), (z, 13), (stage, 3), (flags, 5), (locks, 4),
+        (gx, 14), (gy, 14), (gz, 13),
+    ])  # fmt: skip
 
 
 def award_fields(count=2, slots=(5, 6, 0, 0, 0, 0, 0, 0)) -> list[tuple[int, int]]:
@@ -193,13 +198,25 @@ def test_wire_layout_matches_the_documented_bits() -> None:
     # x, y: (0 - -50) / 0.1 = 500; z: (0 - -10) / 0.1 = 100.
     assert encode(msg, KEY) == seal(status_body())
     assert decode(
-        seal(status_body(x=10500, y=0, z=5100, stage=5, flags=31, locks=15)), KEY
-    ) == Status(7, 200, (1000.0, -50.0, 500.0), Stage.FAILSAFE, StatusFlag(31), 15)
+        seal(status_body(x=10500, y=0, z=5100, stage=5, flags=31, locks=15, goal=(600, 0, 5100))),
+        KEY,
+    ) == Status(
+        7, 200, (1000.0, -50.0, 500.0), Stage.FAILSAFE, StatusFlag(31), 15, (10.0, -50.0, 500.0)
+    )
+
+
+def test_a_status_without_a_goal_heads_where_it_is() -> None:
+    here = (12.3, 45.6, 7.8)
+    msg = Status(7, 1, here, Stage.CRUISE, StatusFlag(0))
+    assert msg.goal == here
+    assert decode(encode(msg, KEY), KEY) == Status(7, 1, here, Stage.CRUISE, StatusFlag(0), 0, here)
+    going = Status(7, 1, here, Stage.CRUISE, StatusFlag(0), goal=(80.0, 2.0, 30.0))
+    assert decode(encode(going, KEY), KEY).goal == (80.0, 2.0, 30.0)
 
 
 def test_sizes() -> None:
     assert {cls.__name__: n for cls, n in SIZES.items()} == {
-        "Status": 16,
+        "Status": 21,
         "Notice": 18,
         "Bid": 13,
         "Award": 24,
@@ -207,7 +224,6 @@ def test_sizes() -> None:
         "Locked": 18,
         "StatusShare": 27,
     }
-    assert SIZES[Status] <= 16
     assert max(SIZES.values()) <= MAX_FRAME_BYTES == 32
     for msg in SAMPLES:
         assert len(encode(msg, KEY)) == SIZES[type(msg)]

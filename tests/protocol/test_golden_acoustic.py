@@ -58,7 +58,15 @@ def frame(type_id: int, src: int, seq: int, fields: list[tuple[int, int]]) -> by
 # Each raw value is (value - min) / resolution from the README's table for the type.
 GOLDEN = [
     (
-        Status(7, 42, (12.3, -4.5, 67.8), Stage.CRUISE, StatusFlag.ARMED | StatusFlag.EKF_OK, 2),
+        Status(
+            7,
+            42,
+            (12.3, -4.5, 67.8),
+            Stage.CRUISE,
+            StatusFlag.ARMED | StatusFlag.EKF_OK,
+            2,
+            (80.0, 20.5, 30.1),
+        ),
         frame(
             1,
             7,
@@ -70,9 +78,12 @@ GOLDEN = [
                 (3, 1),  # stage CRUISE
                 (5, 3),  # flags ARMED | EKF_OK
                 (4, 2),  # locks
+                (14, 1300),  # goal.x: (80.0 + 50) / 0.1
+                (14, 705),  # goal.y: (20.5 + 50) / 0.1
+                (13, 401),  # goal.z: (30.1 + 10) / 0.1
             ],
         ),
-        16,
+        21,  # 117 bits + 3 padding
     ),
     (
         Notice(3, 255, TARGET, (100.0, 200.5, 30.1), 4.56),

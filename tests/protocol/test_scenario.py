@@ -342,6 +342,12 @@ BAD = [
     ("search-negative", PAPER + "\n[search]\nbid_window_s = -1.0\n", "search.bid_window_s", "pos"),
     ("search-fraction", PAPER + "\n[search]\nt_decay = 1.5\n", "search.t_decay", "between 0"),
     (
+        "search-non-negative",
+        PAPER + "\n[search]\npeer_goal_fraction = -0.5\n",
+        "search.peer_goal_fraction",
+        "zero or more",
+    ),
+    (
         "search-step-order",
         PAPER + "\n[search]\nstep_min_m = 20.0\n",
         "search.step_max_m",

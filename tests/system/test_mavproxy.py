@@ -111,7 +111,7 @@ def test_mavproxy_fetches_sets_and_commands_through_the_ground_station(tmp_path)
 
         mp.expect(r"Setup signing key", mp.do(f"signing key {passphrase}"))
         at = mp.do("param fetch")
-        mp.expect(r"Received 49 parameters", at)
+        mp.expect(r"Received 50 parameters", at)
         mp.expect(r"CTL_RISE_SPD\s+0\.25", mp.do("param show CTL_RISE_SPD"))
         mp.expect(r"Requesting 0 waypoints", mp.do("wp list"))
         # the capability and message services, and the telemetry a GCS shows
