@@ -426,7 +426,9 @@ class Brain:
     def _on_status(self, msg: ac.Status, t: float) -> None:
         self._peer_locks[msg.src] = msg.locks
         p = np.asarray(msg.position, dtype=np.float64)
-        self.knowledge.add_peer(msg.src, t, p, msg.goal)
+        # only a cruising peer's goal is ground about to be searched: a capturing one's
+        # lies in the sphere its alliance claims
+        self.knowledge.add_peer(msg.src, t, p, msg.goal if msg.stage is ac.Stage.CRUISE else None)
         if self.cruise.shares_memory:  # the paper's walk remembers only its own cells
             self.memory.add_sensed(p, self._sensed_radius)
 

@@ -86,11 +86,15 @@ class Knowledge:
     def add_peer(
         self, robot_id: int, t: float, position: Vec, goal: Vec | Sequence[float] | None = None
     ) -> None:
-        """A peer's report at t: its position, and where it is heading (None: where it is)."""
+        """A peer's report at t: its position, and where it is heading (None: no goal to
+        leave to it)."""
         q = np.asarray(position, dtype=np.float64)
         self._peers[robot_id] = (t, q)
         self._peer_xyz[robot_id] = (t, *q.tolist())
-        self._goal_xyz[robot_id] = (t, *(_xyz(q) if goal is None else _xyz(goal)))
+        if goal is None:
+            self._goal_xyz.pop(robot_id, None)
+        else:
+            self._goal_xyz[robot_id] = (t, *_xyz(goal))
 
     def set_claims(self, spheres: Sequence[tuple[Vec, float]]) -> None:
         """The claimed spheres, (centre, radius) each, in place of the last ones."""

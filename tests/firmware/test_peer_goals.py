@@ -51,3 +51,16 @@ def test_a_heard_goal_keeps_the_hearers_cruise_off_that_ground():
     clearance = brain.prm.peer_goal_fraction * brain.notice_radius
     assert walked[False] < clearance  # untold, it walks there as anywhere
     assert walked[True] >= clearance
+
+
+def test_only_a_cruising_peers_goal_is_left_to_it():
+    brain = make_brain("iabc", config(2, [1, 2]))
+    goal = (62.0, 50.0, 50.0)
+    for k, stage in enumerate((ac.Stage.CRUISE, ac.Stage.CAPTURE)):
+        status = ac.Status(1, k, (90.0, 90.0, 90.0), stage, ac.StatusFlag(0), goal=goal)
+        brain.step(BrainInput(t=float(k), position=(10.0, 10.0, 10.0), yaw_rad=0.0,
+                              intensity=0.0, sonar=None, sonar_max_m=10.0,
+                              frames=(KEYS.encode(status, float(k)),)))  # fmt: skip
+        heard = brain.knowledge.peer_goals(float(k), 60.0).tolist()
+        # a capturing peer's goal lies in the sphere its alliance claims: nothing to leave
+        assert heard == ([list(goal)] if stage is ac.Stage.CRUISE else [])
