@@ -48,7 +48,7 @@ class Status(msgspec.Struct, frozen=True):
 
     ``locks`` is how many targets the sender knows to be locked (0..15): a robot that
     locked one announces it until every peer's STATUS shows it knows. ``goal`` is where
-    the sender is heading (its cruise goal): peers leave the ground around it to the
+    the sender is heading: while it cruises, peers leave the ground around it to the
     sender. Left out, it is ``position``: a robot going nowhere is where it heads."""
 
     src: int
