@@ -182,14 +182,15 @@ class Brain:
             self.history.add(p, s)
             self._on_intensity(p, s, t)
         self._advance(p, t)
+        goal = self.goal
+        assert goal is not None  # _advance leaves one
         self._claim()
         if t >= self._next_status:
             self._next_status = t + self.prm.status_period_s
-            assert self.goal is not None  # _advance leaves one
             self._send(
                 ac.Status, position=ac.POSITION.clamp(p), stage=self.stage,
                 flags=self.status_flags, locks=ac.LOCKS.clamp(self._known_locks()),
-                goal=ac.POSITION.clamp(self.goal.point),
+                goal=ac.POSITION.clamp(goal.point),
             )  # fmt: skip
             self._announce_locks(t)
         for cls, fields in self.outbox.release(t):
@@ -197,8 +198,7 @@ class Brain:
             self._seq = ac.SEQ.wrap(self._seq + 1)
             self._out.append(self.keys.encode(msg, t))
             self.counters.frames_out += 1
-        assert self.goal is not None
-        return BrainOutput(self.goal.point, self.cfg.speed_m_s, tuple(self._out), self.stage)
+        return BrainOutput(goal.point, self.cfg.speed_m_s, tuple(self._out), self.stage)
 
     @property
     def stage(self) -> ac.Stage:
